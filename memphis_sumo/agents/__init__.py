@@ -1,0 +1,1 @@
+"""The DQN family: q-networks, replay buffer, updates, training loop, evaluation, checkpoints."""

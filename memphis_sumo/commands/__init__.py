@@ -1,0 +1,1 @@
+"""One module per `memphis-sumo` subcommand; each has `register(subparsers)` setting `func`."""

@@ -1,0 +1,1 @@
+"""Gymnasium environments: the track env, its batched version, the traffic env; rendering."""

@@ -1,0 +1,13 @@
+"""User-facing errors: the CLI prints them as one line and exits with status 2."""
+
+from __future__ import annotations
+
+
+class UserError(Exception):
+    """Bad input from the user (a file, field or value): one line, exit 2, no traceback."""
+
+    exit_code = 2
+
+
+class SumoNotFoundError(UserError):
+    """SUMO binaries or tools cannot be located."""

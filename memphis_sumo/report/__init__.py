@@ -1,0 +1,1 @@
+"""Reports: plots, GIF/MP4 of episodes, comparison tables."""

@@ -1,0 +1,1 @@
+"""Simulation kernels (numba): car kinematics, footprint collision, ray casting, for batches of cars."""

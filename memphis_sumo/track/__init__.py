@@ -1,0 +1,1 @@
+"""Net -> drivable mask raster, geo-transform (SUMO metres <-> pixels), circuits."""
