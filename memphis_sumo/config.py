@@ -82,9 +82,7 @@ def from_dict(cls: type[T], data: Mapping[str, Any], where: str = "config") -> T
         raise UserError(
             f"{where}: unknown key {unknown[0]!r} (expected one of: {', '.join(sorted(fields))})"
         )
-    kwargs = {
-        name: _coerce(hints[name], value, f"{where}.{name}") for name, value in data.items()
-    }
+    kwargs = {name: _coerce(hints[name], value, f"{where}.{name}") for name, value in data.items()}
     try:
         obj = cls(**kwargs)
     except TypeError as exc:
@@ -116,7 +114,9 @@ def _coerce(tp: Any, value: Any, where: str) -> Any:
                 return _coerce(arg, value, where)
             except UserError as exc:
                 errors.append(str(exc))
-        raise UserError(errors[0] if len(errors) == 1 else f"{where}: expected {_type_name(tp)}, got {value!r}")
+        raise UserError(
+            errors[0] if len(errors) == 1 else f"{where}: expected {_type_name(tp)}, got {value!r}"
+        )
     if origin is typing.Literal:
         if value not in args:
             choices = ", ".join(repr(a) for a in args)
@@ -129,7 +129,9 @@ def _coerce(tp: Any, value: Any, where: str) -> Any:
             return tuple(_coerce(args[0], v, f"{where}[{i}]") for i, v in enumerate(value))
         if len(args) != len(value):
             raise UserError(f"{where}: expected a list of {len(args)} items, got {len(value)}")
-        return tuple(_coerce(a, v, f"{where}[{i}]") for i, (a, v) in enumerate(zip(args, value)))
+        return tuple(
+            _coerce(a, v, f"{where}[{i}]") for i, (a, v) in enumerate(zip(args, value, strict=True))
+        )
     if dataclasses.is_dataclass(tp):
         return from_dict(tp, value, where)
     if tp is Any:
