@@ -1,1 +1,33 @@
-"""Net -> drivable mask raster, geo-transform (SUMO metres <-> pixels), circuits."""
+"""Net -> drivable mask raster, geo-transform (SUMO metres <-> pixels), circuits.
+
+The stage's public API, re-exported here: `RasteriseConfig`, `rasterise`, `Track`,
+`load_track` (alias `load_track_dir`), `ensure_track`, `GeoTransform`, `Circuit`.
+"""
+
+from __future__ import annotations
+
+from memphis_sumo.track.build import (
+    RasteriseConfig,
+    Track,
+    ensure_track,
+    load_track,
+    rasterise,
+)
+from memphis_sumo.track.circuit import Circuit, progress_batch, progress_kernel
+from memphis_sumo.track.geo import GeoReference, GeoTransform
+
+load_track_dir = load_track
+
+__all__ = [
+    "Circuit",
+    "GeoReference",
+    "GeoTransform",
+    "RasteriseConfig",
+    "Track",
+    "ensure_track",
+    "load_track",
+    "load_track_dir",
+    "progress_batch",
+    "progress_kernel",
+    "rasterise",
+]
