@@ -1,0 +1,342 @@
+"""`MemphisTrack-v0`: the paper's ray-sensor car on the rasterised SUMO circuit (gymnasium.Env).
+
+Constant speed, three actions (LEFT, RIGHT, STRAIGHT; memphis_sumo.envs.actions), seven
+normalised distance sensors at the front of the car, +5 per step, -20 and the end of the
+episode on a collision. `step` follows HighwayEnv's template and every stage is a method a
+subclass may override (the traffic env does):
+
+    _simulate(action) -> _observe() -> _reward() -> _terminated() / _truncated() -> _info()
+
+`_obstacles()` returns the other vehicles as oriented rectangles (K, 5) in pixels
+(cx_px, cy_px, heading_rad, half_length_px, half_width_px); the track has none. All physics is
+one fused numba call (`memphis_sumo.sim.batch.batch_step`) shared with the batched env.
+
+Subclassing (the traffic env): `_on_reset(options)` runs after the car is placed and before
+the do-nothing step; `_simulate(action)` must end with `self.world.step(self.world.actions,
+obstacles)` (actions[0] = action) and set `self.lap_completed` when progress reaches 1; the
+rays and the collision test then see `obstacles`, and `info['collision_type']` ('road' |
+'vehicle' | None) and `info['hit_obstacle']` (row of the obstacle hit, -1) say what was hit.
+The car's state is `self.world.state[0]` (columns in `memphis_sumo.sim.batch`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Literal
+
+import gymnasium
+import numpy as np
+from gymnasium import spaces
+
+from memphis_sumo.envs.actions import N_ACTIONS, STRAIGHT
+from memphis_sumo.errors import UserError
+from memphis_sumo.sim import batch
+from memphis_sumo.sim.rays import EMPTY_OBSTACLES
+from memphis_sumo.sim.world import CarParams, CarWorld
+from memphis_sumo.track import RasteriseConfig
+
+
+@dataclass(frozen=True)
+class TrackEnvConfig:
+    """Settings of the track env. Defaults make the campus loop drivable at constant speed.
+
+    At 0.5 m/px (the default raster), 8 m/s and 0.2 s steps the car moves 3.2 px a step and a
+    ~2.9 km lap is ~1800 steps; 90 deg/s turns it on a 5.1 m radius, tight enough for the
+    loop's right-angle junctions inside a ~6.5 m street.
+    """
+
+    num_sensors: int = 7  # rays at the front of the car, sensor 0 leftmost
+    sensor_spacing_deg: float = 20.0  # angle between neighbouring rays
+    max_range_px: float = 1000.0  # sensor range; readings are distance / max_range_px
+    speed_mps: float = 8.0  # constant speed
+    yaw_rate_deg_s: float = 90.0  # turn rate while LEFT or RIGHT is held
+    dt_s: float = 0.2  # simulated time per step
+    car_length_m: float = 4.5
+    car_width_m: float = 1.8
+    max_steps: int = 3000  # truncation limit (steps after the reset's do-nothing step)
+    random_spawn: bool = False  # False: the circuit's start pose; True: a random pose on it
+    end_on_lap: bool = True  # terminate when a full lap (progress >= 1) is completed
+    reward_step: float = 5.0  # per step without collision
+    reward_crash: float = -20.0  # on collision (the episode terminates)
+    # centreline segments searched each side of the last projection (None: enough to cover
+    # twice a step's travel on the circuit's shortest stretch)
+    progress_window: int | None = None
+    track: RasteriseConfig | None = None  # raster + circuit to build/load (None: defaults)
+    track_dir: Path | None = None  # a rasterised track directory to load instead
+    render_view: Literal["full", "follow"] = "full"  # whole circuit, or a window on the car
+    render_size_px: int = 720  # longest side of rendered frames
+    render_fps: int = 30
+
+    def validate(self) -> None:
+        """Raise ValueError naming the first bad field."""
+        checks = (
+            ("num_sensors", self.num_sensors >= 1, ">= 1"),
+            ("sensor_spacing_deg", 0.0 <= self.sensor_spacing_deg <= 180.0, "in [0, 180]"),
+            ("max_range_px", self.max_range_px > 0, "> 0"),
+            ("speed_mps", self.speed_mps > 0, "> 0"),
+            ("yaw_rate_deg_s", self.yaw_rate_deg_s >= 0, ">= 0"),
+            ("dt_s", self.dt_s > 0, "> 0"),
+            ("car_length_m", self.car_length_m > 0, "> 0"),
+            ("car_width_m", self.car_width_m > 0, "> 0"),
+            ("max_steps", self.max_steps >= 1, ">= 1"),
+            ("progress_window", self.progress_window is None or self.progress_window >= 1, ">= 1"),
+            ("render_size_px", self.render_size_px >= 16, ">= 16"),
+            ("render_fps", self.render_fps >= 1, ">= 1"),
+        )
+        for name, ok, expected in checks:
+            if not ok:
+                raise ValueError(f"{name}: expected {expected}, got {getattr(self, name)!r}")
+        if self.render_view not in ("full", "follow"):
+            raise ValueError(f"render_view: expected 'full' or 'follow', got {self.render_view!r}")
+
+    def car_params(self) -> CarParams:
+        names = {f.name for f in dataclasses.fields(CarParams)}
+        return CarParams(**{k: getattr(self, k) for k in names})
+
+
+def resolve_config(config: TrackEnvConfig | None, overrides: dict[str, Any]) -> TrackEnvConfig:
+    """`config` (or the defaults) with keyword overrides applied and validated (UserError)."""
+    config = config if config is not None else TrackEnvConfig()
+    if overrides:
+        fields = {f.name for f in dataclasses.fields(TrackEnvConfig)}
+        unknown = sorted(set(overrides) - fields)
+        if unknown:
+            raise UserError(
+                f"TrackEnvConfig: unknown option {unknown[0]!r} (expected one of: "
+                f"{', '.join(sorted(fields))})"
+            )
+        config = dataclasses.replace(config, **overrides)
+    try:
+        config.validate()
+    except ValueError as exc:
+        raise UserError(f"TrackEnvConfig: {exc}") from None
+    return config
+
+
+_TRACKS: dict[tuple, object] = {}
+SPAWN_BATCH = 64  # random spawn poses drawn per call to the circuit
+
+
+def load_track(config: TrackEnvConfig):
+    """The Track the config names: a rasterised directory, or built/cached from `config.track`.
+
+    Loaded once per process and shared by every env that names the same track (the mask is
+    only read), so making many envs is cheap and they share one distance field.
+    """
+    from memphis_sumo.track import ensure_track, load_track_dir
+
+    key = (str(config.track_dir), config.track)
+    track = _TRACKS.get(key)
+    if track is None:
+        if config.track_dir is not None:
+            track = load_track_dir(Path(config.track_dir))
+        else:
+            track = ensure_track(config.track)
+        _TRACKS[key] = track
+    return track
+
+
+def obs_space(num_sensors: int) -> spaces.Box:
+    return spaces.Box(0.0, 1.0, (num_sensors,), dtype=np.float32)
+
+
+class MemphisTrackEnv(gymnasium.Env):
+    """The paper's 2-D self-driving game on the real campus circuit (see the module docstring)."""
+
+    metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 30}
+
+    def __init__(
+        self,
+        config: TrackEnvConfig | None = None,
+        render_mode: str | None = None,
+        track=None,
+        **overrides: Any,
+    ) -> None:
+        self.config = resolve_config(config, overrides)
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise UserError(
+                f"render_mode: expected one of {self.metadata['render_modes']}, got {render_mode!r}"
+            )
+        self.render_mode = render_mode
+        self.metadata = {**self.metadata, "render_fps": self.config.render_fps}
+        self.track = track if track is not None else load_track(self.config)
+        self.world = CarWorld(self.track, self.config.car_params(), 1)
+        self.observation_space = obs_space(self.config.num_sensors)
+        self.action_space = spaces.Discrete(N_ACTIONS)
+        self.steps = 0
+        self.lap_completed = False
+        self._renderer = None
+        self.trail_px: list[tuple[float, float]] = []
+        self._spawn_pool: np.ndarray | None = None
+        self._spawn_next = 0
+
+    # -- gymnasium API --------------------------------------------------------------------------
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        """Spawn on the circuit (options={'pose_m': (x_m, y_m, heading_rad)} to choose), then the
+        paper's do-nothing step, whose reading is the first observation."""
+        super().reset(seed=seed)
+        options = options or {}
+        if seed is not None:
+            self._spawn_pool = None
+        if "pose_m" in options:
+            pose = np.asarray(options["pose_m"], dtype=np.float64).reshape(1, 3)
+        else:
+            pose = self._next_spawn()
+        self.world.place(0, pose)
+        self.lap_completed = False
+        self._on_reset(options)
+        self._simulate(STRAIGHT)
+        self.steps = 0
+        self.trail_px = [self._xy_px()] if self.render_mode is not None else []
+        obs = self._observe()
+        info = self._info()
+        if self.render_mode == "human":
+            self.render()
+        return obs, info
+
+    def _next_spawn(self) -> np.ndarray:
+        """The next spawn pose (1, 3). Poses are drawn from `np_random` SPAWN_BATCH at a time
+        (drawing costs tens of microseconds per call, whatever the count); reseeding refills
+        the batch, so the same seed still gives the same episodes."""
+        if self._spawn_pool is None or self._spawn_next >= len(self._spawn_pool):
+            n = SPAWN_BATCH if self.config.random_spawn else 1
+            self._spawn_pool = self.world.spawn_poses_m(n, self.np_random, self.config.random_spawn)
+            self._spawn_next = 0
+        if not self.config.random_spawn:
+            return self._spawn_pool[:1]
+        self._spawn_next += 1
+        return self._spawn_pool[self._spawn_next - 1 : self._spawn_next]
+
+    def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        a = int(action)
+        if not 0 <= a < N_ACTIONS:
+            raise ValueError(
+                f"action: expected 0 (LEFT), 1 (RIGHT) or 2 (STRAIGHT), got {action!r}"
+            )
+        self._simulate(a)
+        self.steps += 1
+        obs = self._observe()
+        reward = self._reward()
+        terminated = self._terminated()
+        truncated = (not terminated) and self._truncated()
+        info = self._info()
+        if self.render_mode is not None:  # the trail is only for frames
+            self.trail_px.append(self._xy_px())
+        if self.render_mode == "human":
+            self.render()
+        return obs, reward, terminated, truncated, info
+
+    def render(self):
+        if self.render_mode is None:
+            gymnasium.logger.warn("render() called without a render_mode")
+            return None
+        if self._renderer is None:
+            from memphis_sumo.envs.render import TrackRenderer
+
+            self._renderer = TrackRenderer(
+                self.track.mask,
+                view=self.config.render_view,
+                size_px=self.config.render_size_px,
+                centreline_px=self.world.centre_px,
+                fps=self.config.render_fps,
+            )
+        frame = self._renderer.frame(self.render_state())
+        if self.render_mode == "human":
+            self._renderer.show(frame, caption=self._caption())
+            return None
+        return frame
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+    # -- stages (override points) ------------------------------------------------------------
+    def _on_reset(self, options: dict[str, Any]) -> None:
+        """Hook after the car is placed and before the do-nothing step (no-op on the track)."""
+
+    def _obstacles(self) -> np.ndarray:
+        """Other vehicles as float64 (K, 5) rectangles in pixels; the track has none."""
+        return EMPTY_OBSTACLES
+
+    def _simulate(self, action: int) -> None:
+        """Kinematics, collision, sensors and progress for the ego car: one kernel call."""
+        self.world.actions[0] = action
+        self.world.step(self.world.actions, self._obstacles())
+        if self.world.state[0, batch.PROGRESS] >= 1.0:
+            self.lap_completed = True
+
+    def _observe(self) -> np.ndarray:
+        return self.world.obs[0].copy()
+
+    def _reward(self) -> float:
+        return float(self.world.reward[0])
+
+    def _collision_code(self) -> int:
+        return int(self.world.istate[0, batch.CTYPE])
+
+    def _terminated(self) -> bool:
+        return self._collision_code() != batch.COLLISION_NONE or (
+            self.config.end_on_lap and self.lap_completed
+        )
+
+    def _truncated(self) -> bool:
+        return self.steps >= self.config.max_steps
+
+    def _info(self) -> dict[str, Any]:
+        w = self.world
+        x_px, y_px, h, _, progress, dist_px = w.state[0].tolist()
+        code = int(w.istate[0, batch.CTYPE])
+        crashed = code != batch.COLLISION_NONE
+        return {
+            "lap_completed": self.lap_completed,
+            "progress": progress,
+            "distance_m": dist_px * w.m_per_px,
+            "x_m": w.x_min_m + x_px * w.m_per_px,
+            "y_m": w.y_max_m - y_px * w.m_per_px,
+            "heading_rad": h,
+            "collision": crashed,
+            "collision_type": batch.COLLISION_NAMES[code],
+            "hit_obstacle": int(w.istate[0, batch.HIT]),
+            "steps": self.steps,
+            "reward_components": {
+                "step": 0.0 if crashed else self.config.reward_step,
+                "crash": self.config.reward_crash if crashed else 0.0,
+            },
+        }
+
+    # -- for rendering and controllers ------------------------------------------------------
+    def _xy_px(self) -> tuple[float, float]:
+        s = self.world.state[0]
+        return (float(s[batch.X]), float(s[batch.Y]))
+
+    def pose_px(self) -> tuple[float, float, float]:
+        """The ego pose in pixels: x_px (column), y_px (row), heading_rad."""
+        s = self.world.state[0]
+        return float(s[batch.X]), float(s[batch.Y]), float(s[batch.H])
+
+    def render_state(self):
+        """What the renderer draws (read-only snapshot of the car, rays, trail, obstacles)."""
+        from memphis_sumo.envs.render import RenderState
+
+        x, y, h = self.pose_px()
+        p = self.world.kernel_params
+        return RenderState(
+            pose_px=(x, y, h),
+            half_length_px=float(p[batch.P_HALF_LENGTH_PX]),
+            half_width_px=float(p[batch.P_HALF_WIDTH_PX]),
+            sensor_offset_px=float(p[batch.P_SENSOR_OFFSET_PX]),
+            ray_angles_rad=self.world.angles.copy(),
+            ray_lengths_px=self.world.distances_px()[0],
+            trail_px=np.asarray(self.trail_px, dtype=np.float64).reshape(-1, 2),
+            obstacles=np.asarray(self._obstacles(), dtype=np.float64).reshape(-1, 5).copy(),
+            collided=self._collision_code() != batch.COLLISION_NONE,
+        )
+
+    def _caption(self) -> str:
+        x = self.world.state[0]
+        return f"step {self.steps}  progress {x[batch.PROGRESS] * 100:.1f}%"

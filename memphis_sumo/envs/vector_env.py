@@ -1,0 +1,211 @@
+"""`MemphisTrackVectorEnv`: N cars of MemphisTrack-v0 in one process, one kernel call per step.
+
+`gymnasium.make_vec("MemphisTrack-v0", num_envs=N, vectorization_mode="vector_entrypoint")`
+builds it. The cars share one track and never see each other. Autoreset follows gymnasium's
+default NEXT_STEP mode: after a car's episode ends (terminated or truncated), its next `step`
+ignores its action, respawns it and runs the paper's do-nothing step, and returns the new first
+observation with reward 0 and terminated = truncated = False.
+
+`infos` holds arrays of length N (with the usual `_key` masks, all True): lap_completed,
+progress, distance_m, x_m, y_m, heading_rad, collision, collision_code (0 none, 1 road,
+2 vehicle), steps, reward_step, reward_crash.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium
+import numpy as np
+from gymnasium import spaces
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+
+from memphis_sumo.envs.actions import N_ACTIONS, STRAIGHT
+from memphis_sumo.envs.track_env import TrackEnvConfig, load_track, obs_space, resolve_config
+from memphis_sumo.errors import UserError
+from memphis_sumo.sim import batch
+from memphis_sumo.sim.rays import EMPTY_OBSTACLES
+from memphis_sumo.sim.world import CarWorld
+
+
+class MemphisTrackVectorEnv(VectorEnv):
+    """N independent cars on the same circuit, stepped together by `batch_step`."""
+
+    metadata = {"render_modes": ["rgb_array"], "autoreset_mode": AutoresetMode.NEXT_STEP}
+
+    def __init__(
+        self,
+        num_envs: int = 1,
+        config: TrackEnvConfig | None = None,
+        render_mode: str | None = None,
+        track=None,
+        max_episode_steps: int | None = None,
+        parallel: bool | None = None,
+        **overrides: Any,
+    ) -> None:
+        """`parallel=True`: step the cars on numba's threads (only for num_envs >= 256; off by
+        default because on a busy machine it is slower than one thread)."""
+        if int(num_envs) < 1:
+            raise UserError(f"num_envs: expected >= 1, got {num_envs!r}")
+        if max_episode_steps is not None:
+            overrides["max_steps"] = int(max_episode_steps)
+        self.config = resolve_config(config, overrides)
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise UserError(f"render_mode: expected 'rgb_array' or None, got {render_mode!r}")
+        self.render_mode = render_mode
+        self.num_envs = int(num_envs)
+        self.track = track if track is not None else load_track(self.config)
+        self.world = CarWorld(self.track, self.config.car_params(), self.num_envs, parallel)
+        self.single_observation_space = obs_space(self.config.num_sensors)
+        self.single_action_space = spaces.Discrete(N_ACTIONS)
+        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
+        self.action_space = batch_space(self.single_action_space, self.num_envs)
+        self.steps = np.zeros(self.num_envs, dtype=np.int64)
+        self.lap_completed = np.zeros(self.num_envs, dtype=bool)
+        self._autoreset = np.zeros(self.num_envs, dtype=bool)
+        self._true = np.ones(self.num_envs, dtype=bool)
+        self._renderer = None
+
+    # -- gymnasium API --------------------------------------------------------------------------
+    def reset(
+        self, *, seed: int | list[int] | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        """Respawn every car, then the do-nothing step. Options: 'reset_mask' bool[N] (respawn
+        only those), 'poses_m' (n, 3) x_m, y_m, heading_rad for the respawned cars."""
+        if isinstance(seed, (list, tuple)):
+            seed = int(np.random.SeedSequence(list(seed)).generate_state(1)[0])
+        super().reset(seed=seed)
+        which = np.ones(self.num_envs, dtype=bool)
+        if options and "reset_mask" in options:
+            which = np.asarray(options["reset_mask"], dtype=bool)
+        idx = np.flatnonzero(which)
+        if options and "poses_m" in options:
+            self.world.place(idx, np.asarray(options["poses_m"], dtype=np.float64))
+            self.lap_completed[idx] = False
+        else:
+            self._respawn(idx)
+        actions = np.full(self.num_envs, STRAIGHT, dtype=np.int64)
+        # cars not being reset still must not move: step only the respawned ones
+        self._step_subset(idx, actions)
+        self.steps[idx] = 0
+        self._autoreset[idx] = False
+        return self.world.obs.copy(), self._infos()
+
+    def step(
+        self, actions: Any
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+        acts = np.asarray(actions, dtype=np.int64).reshape(self.num_envs)
+        if acts.size and (acts.min() < 0 or acts.max() >= N_ACTIONS):
+            raise ValueError(f"actions: expected values in 0..{N_ACTIONS - 1}, got {actions!r}")
+        resetting = np.flatnonzero(self._autoreset)
+        if resetting.size:
+            self._respawn(resetting)
+            acts = acts.copy()
+            acts[resetting] = STRAIGHT
+        self.world.step(acts, self._obstacles())
+        self.steps += 1
+        w = self.world
+        self.lap_completed |= w.state[:, batch.PROGRESS] >= 1.0
+        collided = w.istate[:, batch.CTYPE] != batch.COLLISION_NONE
+        terminated = collided | (self.config.end_on_lap & self.lap_completed)
+        truncated = (self.steps >= self.config.max_steps) & ~terminated
+        rewards = w.reward.copy()
+        if resetting.size:
+            self.steps[resetting] = 0
+            terminated[resetting] = False
+            truncated[resetting] = False
+            rewards[resetting] = 0.0
+        self._autoreset = terminated | truncated
+        return w.obs.copy(), rewards, terminated, truncated, self._infos()
+
+    def render(self) -> tuple[np.ndarray, ...] | None:
+        """rgb_array frames of every car (each drawn alone on the track)."""
+        if self.render_mode is None:
+            gymnasium.logger.warn("render() called without a render_mode")
+            return None
+        from memphis_sumo.envs.render import RenderState, TrackRenderer
+
+        if self._renderer is None:
+            self._renderer = TrackRenderer(
+                self.track.mask,
+                view=self.config.render_view,
+                size_px=self.config.render_size_px,
+                centreline_px=self.world.centre_px,
+            )
+        p = self.world.kernel_params
+        dist = self.world.distances_px()
+        frames = []
+        for i in range(self.num_envs):
+            s = self.world.state[i]
+            frames.append(
+                self._renderer.frame(
+                    RenderState(
+                        pose_px=(float(s[batch.X]), float(s[batch.Y]), float(s[batch.H])),
+                        half_length_px=float(p[batch.P_HALF_LENGTH_PX]),
+                        half_width_px=float(p[batch.P_HALF_WIDTH_PX]),
+                        sensor_offset_px=float(p[batch.P_SENSOR_OFFSET_PX]),
+                        ray_angles_rad=self.world.angles,
+                        ray_lengths_px=dist[i],
+                        trail_px=np.zeros((0, 2)),
+                        obstacles=EMPTY_OBSTACLES,
+                        collided=bool(self.world.istate[i, batch.CTYPE]),
+                    )
+                )
+            )
+        return tuple(frames)
+
+    def close_extras(self, **kwargs: Any) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+    # -- internals ------------------------------------------------------------------------------
+    def _obstacles(self) -> np.ndarray:
+        """Obstacles all cars see (K, 5) px; none on the track."""
+        return EMPTY_OBSTACLES
+
+    def _respawn(self, idx: np.ndarray) -> None:
+        if idx.size == 0:
+            return
+        poses = self.world.spawn_poses_m(idx.size, self.np_random, self.config.random_spawn)
+        self.world.place(idx, poses)
+        self.lap_completed[idx] = False
+
+    def _step_subset(self, idx: np.ndarray, actions: np.ndarray) -> None:
+        """Step only cars `idx` (used by reset, so the other cars keep their state)."""
+        if idx.size == self.num_envs:
+            self.world.step(actions, self._obstacles())
+            return
+        if idx.size == 0:
+            return
+        saved = (self.world.state.copy(), self.world.istate.copy(), self.world.obs.copy())
+        self.world.step(actions, self._obstacles())
+        keep = np.ones(self.num_envs, dtype=bool)
+        keep[idx] = False
+        self.world.state[keep] = saved[0][keep]
+        self.world.istate[keep] = saved[1][keep]
+        self.world.obs[keep] = saved[2][keep]
+
+    def _infos(self) -> dict[str, Any]:
+        w = self.world
+        st = w.state
+        code = w.istate[:, batch.CTYPE].copy()
+        crashed = code != batch.COLLISION_NONE
+        c = self.config
+        info = {
+            "lap_completed": self.lap_completed.copy(),
+            "progress": st[:, batch.PROGRESS].copy(),
+            "distance_m": st[:, batch.DIST] * w.m_per_px,
+            "x_m": w.x_min_m + st[:, batch.X] * w.m_per_px,
+            "y_m": w.y_max_m - st[:, batch.Y] * w.m_per_px,
+            "heading_rad": st[:, batch.H].copy(),
+            "collision": crashed,
+            "collision_code": code,
+            "steps": self.steps.copy(),
+            "reward_step": np.where(crashed, 0.0, c.reward_step),
+            "reward_crash": np.where(crashed, c.reward_crash, 0.0),
+        }
+        for key in list(info):
+            info[f"_{key}"] = self._true
+        return info

@@ -1,0 +1,217 @@
+"""The fused step for N cars in one numba call: kinematics -> collision -> rays -> progress -> reward.
+
+Both envs (single car: N = 1; batched: N cars) call `batch_step`, so there is one code path.
+State lives in two preallocated arrays so the call has few arguments (numba dispatch cost grows
+with the argument count):
+
+    state[i]  float64: X, Y (px), H (rad), S (px along the centreline at the last projection),
+                       PROGRESS (fraction of the circuit driven since spawn), DIST (px driven)
+    istate[i] int64:   SEG (centreline segment hint for the local progress search),
+                       CTYPE (collision: 0 none, 1 road, 2 vehicle), HIT (obstacle index or -1)
+    params    float64: see the P_* indices
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+from memphis_sumo.sim.collision import footprint_hits_mask, rect_hits_obstacle
+from memphis_sumo.sim.kinematics import STEER_SIGN, advance
+from memphis_sumo.sim.rays import clip_by_obstacles, trace_rays
+from memphis_sumo.track.circuit import progress_kernel
+
+# state columns
+X, Y, H, S, PROGRESS, DIST = range(6)
+N_STATE = 6
+# istate columns
+SEG, CTYPE, HIT = range(3)
+N_ISTATE = 3
+# collision codes in istate[:, CTYPE]
+COLLISION_NONE, COLLISION_ROAD, COLLISION_VEHICLE = 0, 1, 2
+COLLISION_NAMES = (None, "road", "vehicle")
+# params entries
+(
+    P_STEP_PX,
+    P_YAW_STEP_RAD,
+    P_MAX_RANGE_PX,
+    P_SENSOR_OFFSET_PX,
+    P_HALF_LENGTH_PX,
+    P_HALF_WIDTH_PX,
+    P_REWARD_STEP,
+    P_REWARD_CRASH,
+    P_WINDOW,
+) = range(9)
+N_PARAMS = 9
+
+
+@numba.njit(cache=True)
+def _step_range(
+    safe,
+    centre_x_px,
+    centre_y_px,
+    cum_s_px,
+    params,
+    angles,
+    obstacles,
+    actions,
+    state,
+    istate,
+    obs_out,
+    reward_out,
+    lo,
+    hi,
+) -> None:
+    """batch_step for cars lo..hi-1: per-car physics, then all their rays in one lane pool."""
+    step_px = params[P_STEP_PX]
+    yaw_step = params[P_YAW_STEP_RAD]
+    max_range = params[P_MAX_RANGE_PX]
+    offset = params[P_SENSOR_OFFSET_PX]
+    hl = params[P_HALF_LENGTH_PX]
+    hw = params[P_HALF_WIDTH_PX]
+    window = int(params[P_WINDOW])
+    n_rays = angles.shape[0]
+    length_px = cum_s_px[-1]
+    m = (hi - lo) * n_rays
+    cos_a = np.cos(angles)
+    sin_a = np.sin(angles)
+    ox = np.empty(m)
+    oy = np.empty(m)
+    dx = np.empty(m)
+    dy = np.empty(m)
+    dist = np.empty(m)
+    for i in range(lo, hi):
+        x, y, h = advance(
+            state[i, X], state[i, Y], state[i, H], STEER_SIGN[actions[i]], step_px, yaw_step
+        )
+        state[i, X] = x
+        state[i, Y] = y
+        state[i, H] = h
+        state[i, DIST] += step_px
+        # collision: road first (the car left the mask), then other vehicles
+        ctype = COLLISION_NONE
+        hit = -1
+        if footprint_hits_mask(safe, x, y, h, hl, hw):
+            ctype = COLLISION_ROAD
+        else:
+            hit = rect_hits_obstacle(x, y, h, hl, hw, obstacles)
+            if hit >= 0:
+                ctype = COLLISION_VEHICLE
+        istate[i, CTYPE] = ctype
+        istate[i, HIT] = hit
+        reward_out[i] = params[P_REWARD_CRASH] if ctype != COLLISION_NONE else params[P_REWARD_STEP]
+        # sensors from the middle of the car's front edge
+        ch = math.cos(h)
+        sh = math.sin(h)
+        sx = x + offset * ch
+        sy = y - offset * sh
+        for j in range(n_rays):  # direction h + angle_j by rotation: one sin/cos per car
+            k = (i - lo) * n_rays + j
+            ox[k] = sx
+            oy[k] = sy
+            dx[k] = ch * cos_a[j] - sh * sin_a[j]
+            dy[k] = -(sh * cos_a[j] + ch * sin_a[j])
+        # progress along the circuit: signed arc-length change, wrapped at the start line
+        s_new, seg = progress_kernel(
+            centre_x_px, centre_y_px, cum_s_px, x, y, istate[i, SEG], window
+        )
+        ds = s_new - state[i, S]
+        if ds > 0.5 * length_px:
+            ds -= length_px
+        elif ds < -0.5 * length_px:
+            ds += length_px
+        state[i, S] = s_new
+        istate[i, SEG] = seg
+        state[i, PROGRESS] += ds / length_px
+    trace_rays(safe, ox, oy, dx, dy, max_range, dist)
+    clip_by_obstacles(ox, oy, dx, dy, obstacles, dist)
+    inv_range = 1.0 / max_range
+    for i in range(lo, hi):
+        for j in range(n_rays):
+            obs_out[i, j] = dist[(i - lo) * n_rays + j] * inv_range
+
+
+@numba.njit(cache=True)
+def batch_step(
+    safe: np.ndarray,
+    centre_x_px: np.ndarray,
+    centre_y_px: np.ndarray,
+    cum_s_px: np.ndarray,
+    params: np.ndarray,
+    angles: np.ndarray,
+    obstacles: np.ndarray,
+    actions: np.ndarray,
+    state: np.ndarray,
+    istate: np.ndarray,
+    obs_out: np.ndarray,
+    reward_out: np.ndarray,
+) -> None:
+    """Advance every car one step in place; write normalised sensor readings and rewards.
+
+    `safe` is `rays.safe_field(mask)` (the distance field the rays and footprints read);
+    `centre_x_px`, `centre_y_px` (M,) is the closed circuit centreline in pixels (col, row;
+    last point == first) with `cum_s_px` (M,) its cumulative arc length; `obstacles` (K, 5)
+    the oriented rectangles (shared by all cars); `actions` (N,) int64 in {0 LEFT, 1 RIGHT,
+    2 STRAIGHT}.
+    """
+    _step_range(
+        safe,
+        centre_x_px,
+        centre_y_px,
+        cum_s_px,
+        params,
+        angles,
+        obstacles,
+        actions,
+        state,
+        istate,
+        obs_out,
+        reward_out,
+        0,
+        state.shape[0],
+    )
+
+
+PARALLEL_CHUNK = 128  # cars per parallel task
+PARALLEL_MIN_CARS = 256  # below this the thread start-up costs more than it saves
+
+
+@numba.njit(cache=True, parallel=True)
+def batch_step_parallel(
+    safe,
+    centre_x_px,
+    centre_y_px,
+    cum_s_px,
+    params,
+    angles,
+    obstacles,
+    actions,
+    state,
+    istate,
+    obs_out,
+    reward_out,
+) -> None:
+    """`batch_step` split into chunks of PARALLEL_CHUNK cars run on numba's threads."""
+    n = state.shape[0]
+    n_chunks = (n + PARALLEL_CHUNK - 1) // PARALLEL_CHUNK
+    for c in numba.prange(n_chunks):
+        lo = c * PARALLEL_CHUNK
+        hi = min(n, lo + PARALLEL_CHUNK)
+        _step_range(
+            safe,
+            centre_x_px,
+            centre_y_px,
+            cum_s_px,
+            params,
+            angles,
+            obstacles,
+            actions,
+            state,
+            istate,
+            obs_out,
+            reward_out,
+            lo,
+            hi,
+        )

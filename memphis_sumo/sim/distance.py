@@ -1,0 +1,80 @@
+"""Exact Euclidean distance field of a drivable mask (Felzenszwalb-Huttenlocher, numba).
+
+The ray caster sphere-traces on this field: a free pixel's value bounds how far a ray may jump
+without meeting an obstacle pixel. No scipy needed.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+_INF = 1e20
+
+
+@numba.njit(cache=True)
+def _edt_1d(f: np.ndarray, out: np.ndarray, v: np.ndarray, z: np.ndarray) -> None:
+    """Lower envelope of parabolas: out[q] = min_p (q - p)^2 + f[p] (exact, O(n))."""
+    n = f.shape[0]
+    k = 0
+    v[0] = 0
+    z[0] = -_INF
+    z[1] = _INF
+    for q in range(1, n):
+        fq = f[q] + q * q
+        p = v[k]
+        s = (fq - (f[p] + p * p)) / (2.0 * (q - p))
+        while s <= z[k]:
+            k -= 1
+            p = v[k]
+            s = (fq - (f[p] + p * p)) / (2.0 * (q - p))
+        k += 1
+        v[k] = q
+        z[k] = s
+        z[k + 1] = _INF
+    k = 0
+    for q in range(n):
+        while z[k + 1] < q:
+            k += 1
+        p = v[k]
+        out[q] = (q - p) * (q - p) + f[p]
+
+
+@numba.njit(cache=True)
+def _squared_edt(blocked: np.ndarray) -> np.ndarray:
+    """Squared distance from each pixel centre to the nearest blocked pixel centre."""
+    h, w = blocked.shape
+    n = max(h, w)
+    f = np.empty(n, np.float64)
+    o = np.empty(n, np.float64)
+    v = np.empty(n, np.int64)
+    z = np.empty(n + 1, np.float64)
+    grid = np.empty((h, w), np.float64)
+    for c in range(w):
+        for r in range(h):
+            f[r] = 0.0 if blocked[r, c] else _INF
+        _edt_1d(f[:h], o[:h], v, z)
+        for r in range(h):
+            grid[r, c] = o[r]
+    for r in range(h):
+        for c in range(w):
+            f[c] = grid[r, c]
+        _edt_1d(f[:w], o[:w], v, z)
+        for c in range(w):
+            grid[r, c] = o[c]
+    return grid
+
+
+def distance_field(mask: np.ndarray) -> np.ndarray:
+    """float32[H, W]: distance (px) from each pixel centre to the nearest non-drivable pixel centre.
+
+    Outside the image counts as non-drivable (the mask is padded by one blocked pixel), so rays
+    and footprints can never leave the raster unseen. Non-drivable pixels read 0.
+    """
+    mask = np.asarray(mask, dtype=bool)
+    if mask.ndim != 2:
+        raise ValueError(f"mask must be 2-D, got shape {mask.shape}")
+    padded = np.ones((mask.shape[0] + 2, mask.shape[1] + 2), dtype=np.bool_)
+    padded[1:-1, 1:-1] = ~mask
+    sq = _squared_edt(padded)
+    return np.sqrt(sq[1:-1, 1:-1]).astype(np.float32)

@@ -1,0 +1,209 @@
+"""N cars on one track: the preallocated arrays `batch_step` works on, and spawning.
+
+Both gymnasium envs hold a `CarWorld` (the single env with N = 1), so the kernels, units and
+state layout live in one place. Everything here is in pixels; metres only at the edges
+(`CarParams` from the env config, `pose_m` for info).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from memphis_sumo.errors import UserError
+from memphis_sumo.sim import batch
+from memphis_sumo.sim.distance import distance_field
+from memphis_sumo.sim.rays import EMPTY_OBSTACLES, safe_field
+from memphis_sumo.track.circuit import progress_batch, progress_kernel
+
+
+@dataclass(frozen=True)
+class CarParams:
+    """Car, sensor and reward settings in world units; `CarWorld` converts them to pixels."""
+
+    num_sensors: int = 7
+    sensor_spacing_deg: float = 20.0
+    max_range_px: float = 1000.0
+    speed_mps: float = 8.0
+    yaw_rate_deg_s: float = 90.0
+    dt_s: float = 0.2
+    car_length_m: float = 4.5
+    car_width_m: float = 1.8
+    reward_step: float = 5.0
+    reward_crash: float = -20.0
+    progress_window: int | None = None  # None: auto_window()
+
+
+def ray_angles_rad(num_sensors: int, spacing_deg: float) -> np.ndarray:
+    """Relative ray angles, leftmost first: +spacing*(n-1)/2 ... -spacing*(n-1)/2 (radians)."""
+    half = 0.5 * (num_sensors - 1)
+    return np.radians(spacing_deg * (half - np.arange(num_sensors, dtype=np.float64)))
+
+
+def auto_window(cum_s_px: np.ndarray, step_px: float) -> int:
+    """Fewest segments each side of the hint such that any run of that many consecutive
+    segments covers twice a step's travel: the local progress search can never be outrun."""
+    seg = np.diff(np.asarray(cum_s_px, dtype=np.float64))
+    if len(seg) == 0:
+        return 1
+    ring = np.concatenate([seg, seg])
+    csum = np.concatenate([[0.0], np.cumsum(ring)])
+    need = 2.0 * step_px
+    window = 1
+    while window < len(seg):
+        covered = csum[window : window + len(seg)] - csum[: len(seg)]
+        if covered.min() >= need:
+            break
+        window += 1
+    return window
+
+
+class CarWorld:
+    """State of N cars on `track` (mask, transform, circuit) and one fused step for all of them."""
+
+    def __init__(
+        self, track, params: CarParams, num_cars: int, parallel: bool | None = None
+    ) -> None:
+        """`parallel`: run `batch_step_parallel` on numba's threads. None (default) means no:
+        on a shared machine the threads wait on each other at every step and run slower than
+        one (measured 3x slower at load 2.6 on 2 cores); opt in on a quiet multi-core one."""
+        if getattr(track, "circuit", None) is None:
+            name = getattr(track, "name", "?")
+            raise UserError(
+                f"track {name!r}: has no circuit; the env spawns on and measures progress along "
+                "one (rasterise with a circuit)"
+            )
+        self.track = track
+        self.params = params
+        self.num_cars = num_cars
+        self.mask = np.ascontiguousarray(track.mask, dtype=np.bool_)
+        self.safe = _cached_safe_field(track)
+        tf = track.transform
+        self.m_per_px = float(tf.m_per_px)
+        self.x_min_m = float(tf.x_min_m)
+        self.y_max_m = float(tf.y_max_m)
+        cx, cy = tf.xy_to_px(track.circuit.centreline_m[:, 0], track.circuit.centreline_m[:, 1])
+        self.centre_x_px = np.ascontiguousarray(cx, dtype=np.float64)
+        self.centre_y_px = np.ascontiguousarray(cy, dtype=np.float64)
+        self.centre_px = np.stack([self.centre_x_px, self.centre_y_px], axis=1)
+        self.cum_s_px = np.array(track.circuit.s_m, dtype=np.float64) / self.m_per_px
+        self.length_px = float(self.cum_s_px[-1])
+        self.angles = ray_angles_rad(params.num_sensors, params.sensor_spacing_deg)
+        p = np.zeros(batch.N_PARAMS, dtype=np.float64)
+        p[batch.P_STEP_PX] = params.speed_mps * params.dt_s / self.m_per_px
+        p[batch.P_YAW_STEP_RAD] = math.radians(params.yaw_rate_deg_s) * params.dt_s
+        p[batch.P_MAX_RANGE_PX] = params.max_range_px
+        p[batch.P_SENSOR_OFFSET_PX] = 0.5 * params.car_length_m / self.m_per_px
+        p[batch.P_HALF_LENGTH_PX] = 0.5 * params.car_length_m / self.m_per_px
+        p[batch.P_HALF_WIDTH_PX] = 0.5 * params.car_width_m / self.m_per_px
+        p[batch.P_REWARD_STEP] = params.reward_step
+        p[batch.P_REWARD_CRASH] = params.reward_crash
+        window = params.progress_window
+        if window is None:
+            window = auto_window(self.cum_s_px, p[batch.P_STEP_PX])
+        p[batch.P_WINDOW] = window
+        self.kernel_params = p
+        self.state = np.zeros((num_cars, batch.N_STATE), dtype=np.float64)
+        self.istate = np.zeros((num_cars, batch.N_ISTATE), dtype=np.int64)
+        self.istate[:, batch.HIT] = -1
+        self.obs = np.zeros((num_cars, params.num_sensors), dtype=np.float32)
+        self.reward = np.zeros(num_cars, dtype=np.float64)
+        self.actions = np.zeros(num_cars, dtype=np.int64)
+        self.parallel = bool(parallel) and num_cars >= batch.PARALLEL_MIN_CARS
+
+    # -- spawning -----------------------------------------------------------------------------
+    def spawn_poses_m(self, n: int, rng: np.random.Generator, random: bool) -> np.ndarray:
+        """(n, 3) spawn poses x_m, y_m, heading_rad from the circuit."""
+        return np.asarray(self.track.circuit.spawn_poses(n, rng, random), dtype=np.float64)
+
+    def place(self, index, poses_m: np.ndarray) -> None:
+        """Put cars `index` (int, slice or int array) at `poses_m` (n, 3) and zero their counters."""
+        poses_m = np.asarray(poses_m, dtype=np.float64).reshape(-1, 3)
+        if isinstance(index, (int, np.integer)):  # one car (the single env's reset): scalars
+            x_m, y_m, h = poses_m[0].tolist()
+            col = (x_m - self.x_min_m) / self.m_per_px
+            row = (self.y_max_m - y_m) / self.m_per_px
+            s, seg = progress_kernel(
+                self.centre_x_px, self.centre_y_px, self.cum_s_px, col, row, -1, 1
+            )
+            st = self.state[index]
+            st[batch.X], st[batch.Y], st[batch.H] = col, row, h
+            st[batch.S], st[batch.PROGRESS], st[batch.DIST] = s, 0.0, 0.0
+            ist = self.istate[index]
+            ist[batch.SEG], ist[batch.CTYPE], ist[batch.HIT] = seg, batch.COLLISION_NONE, -1
+            return
+        col, row = self.track.transform.xy_to_px(poses_m[:, 0], poses_m[:, 1])
+        idx = np.atleast_1d(np.arange(self.num_cars)[index])
+        col = np.ascontiguousarray(col, dtype=np.float64).reshape(-1)
+        row = np.ascontiguousarray(row, dtype=np.float64).reshape(-1)
+        s = np.empty(len(idx), dtype=np.float64)
+        seg = np.empty(len(idx), dtype=np.int64)
+        hints = np.full(len(idx), -1, dtype=np.int64)  # -1: global search for the first fix
+        progress_batch(
+            self.centre_x_px, self.centre_y_px, self.cum_s_px, col, row, hints, 1, s, seg
+        )
+        self.state[idx, batch.X] = col
+        self.state[idx, batch.Y] = row
+        self.state[idx, batch.H] = poses_m[:, 2]
+        self.state[idx, batch.S] = s
+        self.istate[idx, batch.SEG] = seg
+        self.state[idx, batch.PROGRESS] = 0.0
+        self.state[idx, batch.DIST] = 0.0
+        self.istate[idx, batch.CTYPE] = batch.COLLISION_NONE
+        self.istate[idx, batch.HIT] = -1
+
+    # -- stepping -----------------------------------------------------------------------------
+    def step(self, actions: np.ndarray, obstacles: np.ndarray = EMPTY_OBSTACLES) -> None:
+        """One fused kernel call for all cars; results in self.obs, self.reward, self.state/istate."""
+        if obstacles is not EMPTY_OBSTACLES and (
+            obstacles.dtype != np.float64 or not obstacles.flags.c_contiguous
+        ):
+            obstacles = np.ascontiguousarray(obstacles, dtype=np.float64).reshape(-1, 5)
+        kernel = batch.batch_step_parallel if self.parallel else batch.batch_step
+        kernel(
+            self.safe,
+            self.centre_x_px,
+            self.centre_y_px,
+            self.cum_s_px,
+            self.kernel_params,
+            self.angles,
+            obstacles,
+            actions,
+            self.state,
+            self.istate,
+            self.obs,
+            self.reward,
+        )
+
+    # -- reading ------------------------------------------------------------------------------
+    def pose_m(self, i: int) -> tuple[float, float, float]:
+        """Car i's pose in SUMO metres: x_m, y_m, heading_rad."""
+        s = self.state[i]
+        return (
+            self.x_min_m + s[batch.X] * self.m_per_px,
+            self.y_max_m - s[batch.Y] * self.m_per_px,
+            s[batch.H],
+        )
+
+    def distances_px(self) -> np.ndarray:
+        """(N, R) last sensor distances in pixels."""
+        return self.obs.astype(np.float64) * self.params.max_range_px
+
+
+_FIELD_CACHE: dict[int, tuple[object, np.ndarray]] = {}
+_FIELD_CACHE_SIZE = 4
+
+
+def _cached_safe_field(track) -> np.ndarray:
+    """The safe field of track.mask, computed once per mask object (envs often share a track)."""
+    key = id(track.mask)
+    hit = _FIELD_CACHE.get(key)
+    if hit is not None and hit[0] is track.mask:
+        return hit[1]
+    field = safe_field(track.mask, distance_field(track.mask))
+    if len(_FIELD_CACHE) >= _FIELD_CACHE_SIZE:
+        _FIELD_CACHE.pop(next(iter(_FIELD_CACHE)))
+    _FIELD_CACHE[key] = (track.mask, field)
+    return field

@@ -1,0 +1,210 @@
+"""Sensor benchmark: the paper's pixel-by-pixel ray march vs our kernels, side by side in one run.
+
+Reference (the paper's pygame game): each of the 7 rays is extended one pixel at a time from the
+car until the pixel it reads (`Surface.get_at`, one call per pixel, plain Python) is off the
+road or 1000 px are reached. Ours: sphere tracing on a distance field inside one fused numba
+call per step (kinematics, collision, rays, progress, reward).
+
+    (a) single car: `gymnasium.make("MemphisTrack-v0")` steps/s; the reference env is the same
+        env with its observation replaced by the reference sensor readings.
+    (b) batched: car-steps/s of the N-car vector env (default N = 1024); the reference runs the
+        same vector env and reads the reference sensors for every car.
+
+Both run on the default circuit (campus_loop) with random spawns and uniformly random actions
+(the exploration phase of DQN training), autoresetting crashed cars. The machine may be shared:
+run it on a quiet one for figures to quote.
+
+    python scripts/bench_sensors.py [--seconds S] [--num-cars N]
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import time
+
+import numpy as np
+
+os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
+os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
+
+
+class PaperSensors:
+    """The paper's sensor: march each ray 1 px at a time reading pixels off a pygame Surface."""
+
+    def __init__(self, mask: np.ndarray, angles_rad: np.ndarray, max_range: int = 1000) -> None:
+        import pygame
+
+        rgb = np.zeros((*mask.shape, 3), dtype=np.uint8)
+        rgb[mask] = (255, 255, 255)
+        self.surface = pygame.surfarray.make_surface(rgb.transpose(1, 0, 2))
+        self.road = self.surface.map_rgb((255, 255, 255))
+        self.width, self.height = mask.shape[1], mask.shape[0]
+        self.angles = [float(a) for a in angles_rad]
+        self.max_range = max_range
+
+    def read(self, x: float, y: float, heading: float) -> list[float]:
+        """Distances (px) of each ray from (x, y) px, heading CCW in the world."""
+        out = []
+        get_at = self.surface.get_at_mapped
+        for rel in self.angles:
+            a = heading + rel
+            dx, dy = math.cos(a), -math.sin(a)
+            length = 0
+            while length < self.max_range:
+                length += 1
+                px, py = int(x + dx * length), int(y + dy * length)
+                if not (0 <= px < self.width and 0 <= py < self.height):
+                    break
+                if get_at((px, py)) != self.road:
+                    break
+            out.append(float(length))
+        return out
+
+
+def exact_distance(mask: np.ndarray, x: float, y: float, a: float, max_range: float) -> float:
+    """Exact entry distance into the first blocked pixel, walking cell boundaries (plain Python)."""
+    dx, dy = math.cos(a), -math.sin(a)
+    h, w = mask.shape
+    t = 0.0
+    while t < max_range:
+        px, py = x + t * dx, y + t * dy
+        c, r = math.floor(px), math.floor(py)
+        if c < 0 or r < 0 or c >= w or r >= h or not mask[r, c]:
+            return t
+        tx = (c + 1 - px) / dx if dx > 1e-12 else (c - px) / dx if dx < -1e-12 else 1e30
+        ty = (r + 1 - py) / dy if dy > 1e-12 else (r - py) / dy if dy < -1e-12 else 1e30
+        t += min(tx, ty) + 1e-9
+    return max_range
+
+
+def reference_obs(world, sensors: PaperSensors, i: int = 0) -> np.ndarray:
+    """The paper's sensor readings (normalised) for car i of a CarWorld."""
+    from memphis_sumo.sim import batch
+
+    off = world.kernel_params[batch.P_SENSOR_OFFSET_PX]
+    x, y, h = world.state[i, batch.X], world.state[i, batch.Y], world.state[i, batch.H]
+    d = sensors.read(x + off * math.cos(h), y - off * math.sin(h), h)
+    return np.asarray(d, dtype=np.float32) / np.float32(world.params.max_range_px)
+
+
+def make_reference_env(env, sensors: PaperSensors):
+    """The same env, with `_observe` reading the paper's sensors instead of ours."""
+    base = env.unwrapped
+    base._observe = lambda: reference_obs(base.world, sensors)
+    return env
+
+
+def bench_single(env, seconds: float, seed: int) -> tuple[float, int]:
+    rng = np.random.default_rng(seed)
+    actions = rng.integers(0, 3, size=1 << 16)
+    env.reset(seed=seed)
+    steps, t0 = 0, time.perf_counter()
+    deadline = t0 + seconds
+    while True:
+        for k in range(256):
+            _, _, term, trunc, _ = env.step(int(actions[(steps + k) & 0xFFFF]))
+            if term or trunc:
+                env.reset()
+        steps += 256
+        if time.perf_counter() >= deadline:
+            break
+    return steps / (time.perf_counter() - t0), steps
+
+
+def bench_vector(venv, seconds: float, seed: int, sensors: PaperSensors | None, min_steps=1):
+    n = venv.num_envs
+    rng = np.random.default_rng(seed)
+    actions = rng.integers(0, 3, size=(64, n))
+    venv.reset(seed=seed)
+    steps, t0 = 0, time.perf_counter()
+    while True:
+        venv.step(actions[steps % 64])
+        if sensors is not None:  # the reference reads every car's rays the paper's way
+            for i in range(n):
+                reference_obs(venv.world, sensors, i)
+        steps += 1
+        if steps >= min_steps and time.perf_counter() - t0 >= seconds:
+            break
+    return steps * n / (time.perf_counter() - t0), steps
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--seconds", type=float, default=3.0, help="time per measurement (3)")
+    parser.add_argument("--num-cars", type=int, default=1024, help="cars in the batch (1024)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of spawns and actions (0)")
+    args = parser.parse_args()
+
+    import gymnasium
+
+    import memphis_sumo  # noqa: F401
+    from memphis_sumo.envs.vector_env import MemphisTrackVectorEnv
+    from memphis_sumo.sim.batch import P_SENSOR_OFFSET_PX
+    from memphis_sumo.track import ensure_track
+
+    track = ensure_track()
+    print(
+        f"track: {track.name}, {track.mask.shape[1]} x {track.mask.shape[0]} px at "
+        f"{track.transform.m_per_px} m/px, circuit {track.circuit.length_m:.0f} m; "
+        f"{os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.2f}"
+    )
+    env = gymnasium.make("MemphisTrack-v0", track=track, random_spawn=True)
+    sensors = PaperSensors(track.mask, env.unwrapped.world.angles, 1000)
+    ref_env = make_reference_env(
+        gymnasium.make("MemphisTrack-v0", track=track, random_spawn=True), sensors
+    )
+    # warm up (numba compile/cache load) and check both sensors agree on real states
+    bench_single(env, 0.2, args.seed)
+    e = env.unwrapped
+    e.reset(seed=1)
+    rng = np.random.default_rng(1)
+    vs_exact, vs_march, skipped, n_rays = 0.0, 0.0, 0, 0
+    for _ in range(300):
+        obs, *_, info = e.step(int(rng.integers(3)))
+        if info["collision"]:
+            e.reset()
+            continue
+        ours = obs.astype(np.float64) * e.config.max_range_px
+        march = reference_obs(e.world, sensors).astype(np.float64) * e.config.max_range_px
+        x, y, h = e.world.state[0, :3]
+        off = e.world.kernel_params[P_SENSOR_OFFSET_PX]
+        ox, oy = x + off * math.cos(h), y - off * math.sin(h)
+        exact = [exact_distance(track.mask, ox, oy, h + a, 1000.0) for a in e.world.angles]
+        vs_exact = max(vs_exact, float(np.abs(ours - exact).max()))
+        vs_march = max(vs_march, float((march - ours).max()))
+        skipped += int(((march - ours) > 1.0).sum())
+        n_rays += len(ours)
+    print(
+        f"agreement on {n_rays} rays: |ours - exact grid walk| <= {vs_exact:.1e} px; the paper's "
+        f"1-px march reads up to {vs_march:.1f} px more ({skipped} rays where it stepped over "
+        "a pixel corner; elsewhere < 1 px)"
+    )
+
+    ours_a, n_a = bench_single(env, args.seconds, args.seed)
+    ref_a, n_ra = bench_single(ref_env, args.seconds, args.seed)
+    print(
+        f"(a) single car env.step: ours {ours_a:12,.0f} steps/s   reference {ref_a:10,.0f} "
+        f"steps/s   ratio {ours_a / ref_a:8.1f}x   (target >= 20,000; {n_a} / {n_ra} steps)"
+    )
+    venv = MemphisTrackVectorEnv(args.num_cars, track=track, random_spawn=True)
+    results = {}
+    for parallel in (False, True):
+        venv.world.parallel = parallel
+        bench_vector(venv, 0.2, args.seed, None)
+        results[parallel] = bench_vector(venv, args.seconds, args.seed, None)
+    import numba
+
+    ref_b, n_rb = bench_vector(venv, args.seconds, args.seed, sensors, min_steps=1)
+    for parallel, (ours_b, n_b) in results.items():
+        how = f"{numba.get_num_threads()} threads" if parallel else "1 thread"
+        print(
+            f"(b) batched, N = {args.num_cars}, {how}: ours {ours_b:12,.0f} car-steps/s   "
+            f"reference {ref_b:10,.0f} car-steps/s   ratio {ours_b / ref_b:8.1f}x   "
+            f"(target >= 1,000,000; {n_b} / {n_rb} steps)"
+        )
+
+
+if __name__ == "__main__":
+    main()
