@@ -1,0 +1,156 @@
+"""`memphis-sumo traffic`: run a trained model (or the priority rule) amid SUMO traffic."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+DEFAULT_SEED = 30_000  # distinct from training's and evaluate's seeds
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser(
+        "traffic",
+        help="run a policy in a SUMO traffic scenario (libsumo or traci, optional sumo-gui)",
+        description=(
+            "Run greedy episodes of a trained model, or of the rule-based priority policy, "
+            "in the SUMO traffic a scenario file describes: the car's pose is pushed into SUMO "
+            "every step and nearby SUMO vehicles are obstacles its sensors see. Prints a table "
+            "and optionally writes JSON (episodes, mean_reward, mean_progress, "
+            "lap_completion_rate, collisions_road, collisions_vehicle, mean_vehicles_nearby, "
+            "max_vehicles_running, per_episode) and a GIF/MP4 of the first episode."
+        ),
+    )
+    p.add_argument(
+        "--scenario",
+        type=Path,
+        required=True,
+        help="scenario TOML file with a [traffic] table (e.g. scenarios/rush_hour.toml)",
+    )
+    who = p.add_mutually_exclusive_group(required=True)
+    who.add_argument("--model", type=Path, help="checkpoint of a trained agent (.pt)")
+    who.add_argument(
+        "--policy",
+        choices=("priority",),
+        help="a rule-based policy instead of a model: 'priority' (the paper's priority rule)",
+    )
+    p.add_argument(
+        "--backend",
+        default=None,
+        help="SUMO control API: 'libsumo' (in-process, fast) or 'traci' (socket; needed for "
+        "--gui) (default: the scenario's, libsumo in the bundled ones)",
+    )
+    p.add_argument(
+        "--gui", action="store_true", help="show the run in sumo-gui (implies --backend traci)"
+    )
+    p.add_argument("--episodes", type=int, default=3, help="episodes to run (default: 3)")
+    p.add_argument(
+        "--seed",
+        type=int,
+        default=DEFAULT_SEED,
+        help=f"episode k is reset with seed SEED + k, which also seeds SUMO (default: {DEFAULT_SEED})",
+    )
+    p.add_argument("--json", type=Path, default=None, help="write the summary to this JSON file")
+    p.add_argument(
+        "--video",
+        type=Path,
+        default=None,
+        help="write the first episode as a .gif or .mp4 (road mask, traffic, ego, rays)",
+    )
+    p.set_defaults(func=run)
+
+
+def load_agent(model: Path | None, policy: str | None, obs_size: int, n_actions: int):
+    """The acting policy: a checkpoint's greedy policy, checked against the env's sizes, or
+    the priority rule."""
+    from memphis_sumo.errors import UserError
+
+    if model is None:
+        from memphis_sumo.agents.priority import PriorityPolicy
+
+        if policy != "priority":  # pragma: no cover - argparse choices
+            raise UserError(f"--policy: expected 'priority', got {policy!r}")
+        if n_actions != 3:
+            raise UserError("--policy priority steers only: use a scenario without speed_actions")
+        return PriorityPolicy(obs_size)
+    from memphis_sumo.agents.checkpoint import load_policy
+
+    agent = load_policy(model, obs_size=obs_size)
+    net = getattr(agent, "net", None)
+    model_actions = getattr(net, "n_actions", 3)
+    if model_actions != n_actions:
+        raise UserError(
+            f"{model}: model has {model_actions} actions, but the environment takes {n_actions}"
+        )
+    return agent
+
+
+def run(args: argparse.Namespace) -> int:
+    import json
+
+    from memphis_sumo.atomic import atomic_write_bytes
+    from memphis_sumo.errors import UserError
+    from memphis_sumo.report.traffic_report import (
+        check_video_path,
+        run_traffic_episodes,
+        summarise_traffic,
+        traffic_table,
+    )
+    from memphis_sumo.scenario import load_scenario
+    from memphis_sumo.sumo.backend import check_backend_name
+
+    if args.episodes < 1:
+        raise UserError(f"--episodes: expected an integer >= 1, got {args.episodes}")
+    if args.backend is not None:
+        check_backend_name(args.backend, "--backend")
+        if args.gui and args.backend != "traci":
+            raise UserError("--gui: sumo-gui needs --backend traci")
+    check_video_path(args.video)
+    if args.model is not None and not args.model.is_file():
+        raise UserError(f"{args.model}: checkpoint not found")
+    scenario = load_scenario(args.scenario)
+    if not scenario.has_traffic:
+        raise UserError(
+            f"{args.scenario}: the scenario has no SUMO traffic ([traffic] enabled = false); "
+            "use `memphis-sumo evaluate --scenario` for the empty track"
+        )
+    print(f"scenario {scenario.name}: {scenario.description}")
+    print("preparing the network and the track (cached after the first run) ...")
+    env = scenario.make_env(
+        render_mode="rgb_array" if args.video is not None else None,
+        backend=args.backend,
+        gui=True if args.gui else None,
+        render_view="follow",
+    )
+    try:
+        agent = load_agent(
+            args.model,
+            args.policy,
+            int(env.observation_space.shape[0]),
+            int(env.action_space.n),
+        )
+        print(
+            f"running {args.episodes} episode(s) with {getattr(agent, 'name', 'policy')} "
+            f"on {env.traffic.backend} (each episode starts after {env.traffic.warmup_s:g} s "
+            "of warm-up traffic, simulated once per seed and cached) ..."
+        )
+        results, steps_per_s = run_traffic_episodes(
+            agent, env, args.episodes, args.seed, video=args.video
+        )
+    finally:
+        env.close()
+    summary = summarise_traffic(
+        results,
+        scenario=str(args.scenario),
+        policy=str(args.model) if args.model is not None else args.policy,
+        backend=env.traffic.backend,
+        seed=args.seed,
+        env_steps_per_s=steps_per_s,
+    )
+    print(traffic_table(summary))
+    if args.video is not None:
+        print(f"wrote {args.video}")
+    if args.json is not None:
+        atomic_write_bytes(args.json, (json.dumps(summary, indent=2) + "\n").encode())
+        print(f"wrote {args.json}")
+    return 0

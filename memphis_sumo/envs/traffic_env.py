@@ -1,0 +1,427 @@
+"""`MemphisTraffic-v0`: the track env's car amid SUMO traffic, through libsumo or traci.
+
+Same observation, actions and reward as `MemphisTrack-v0` (a track-trained policy runs
+unchanged); the differences are two stage overrides. `_simulate` predicts the ego's next pose
+with our kinematics, pushes it into SUMO (`moveToXY`, keepRoute=2, so SUMO drivers see and
+react to the ego), steps SUMO, reads the vehicles around the ego from one context
+subscription, and only then runs the fused kernel, so rays and the collision test see the
+traffic at the same instant as the ego. `_obstacles` returns those vehicles as (K, 5) pixel
+rectangles. A SUMO failure ends the episode (truncated, `info['sumo_error']`); the next
+`reset()` restarts SUMO.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import logging
+import math
+import os
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+
+from memphis_sumo.envs.actions import N_ACTIONS, STRAIGHT
+from memphis_sumo.envs.track_env import MemphisTrackEnv, TrackEnvConfig, resolve_config
+from memphis_sumo.envs.traffic_config import TrafficConfig
+from memphis_sumo.errors import UserError
+from memphis_sumo.sim import batch
+from memphis_sumo.sim.kinematics import STEER_SIGN, advance
+from memphis_sumo.sim.rays import EMPTY_OBSTACLES
+from memphis_sumo.sumo.backend import (
+    VAR_ANGLE,
+    VAR_LENGTH,
+    VAR_POSITION,
+    VAR_WIDTH,
+    Backend,
+    SumoError,
+    check_backend_name,
+    sumo_args,
+)
+
+log = logging.getLogger(__name__)
+
+EGO_ID = "ego"
+FASTER = 3  # speed-action set only: accelerate by speed_delta_mps, keep the heading
+SLOWER = 4  # speed-action set only: brake by speed_delta_mps, keep the heading
+SPEED_ACTION_NAMES = ("LEFT", "RIGHT", "STRAIGHT", "FASTER", "SLOWER")
+_SPAWN_ATTEMPTS = 12  # blocked spawns: wait for traffic a few times, then random poses
+_SPAWN_WAIT_STEPS = 5
+
+
+# Saved warm-up states keep full precision and the RNG, so a run loaded from one continues
+# exactly as every other run loaded from it.
+WARM_SAVE_OPTIONS = ("--save-state.rng", "true", "--save-state.precision", "10")
+
+
+def warm_state_file(args: list[str], warm_steps: int) -> Path:
+    """Where the SUMO state after `warm_steps` steps of the run `args` is cached.
+
+    The key covers the SUMO version, the command line (net, routes, step length, seed) and
+    the size and modification time of the net and routes files, so a rebuilt network never
+    reuses a stale state. The cache lives in the system temp directory.
+    """
+    from memphis_sumo.sumo.locate import sumo_version
+
+    stats = []
+    for flag in ("-n", "-r"):
+        if flag in args:
+            f = Path(args[args.index(flag) + 1])
+            st = f.stat()
+            stats.append([str(f.resolve()), st.st_size, st.st_mtime_ns])
+    payload = json.dumps([sumo_version(), list(args), warm_steps, stats, WARM_SAVE_OPTIONS])
+    key = hashlib.sha256(payload.encode()).hexdigest()[:24]
+    directory = Path(tempfile.gettempdir()) / "memphis_sumo-warm-states"
+    directory.mkdir(parents=True, exist_ok=True)
+    return directory / f"warm-{key}.xml.gz"
+
+
+class MemphisTrafficEnv(MemphisTrackEnv):
+    """The ray-sensor car in SUMO traffic. Build from a scenario (file, Scenario or None for
+    the default light-traffic scenario), or from explicit `net_file`/`routes_file`/configs."""
+
+    def __init__(
+        self,
+        scenario: Any = None,
+        render_mode: str | None = None,
+        *,
+        net_file: str | Path | None = None,
+        routes_file: str | Path | None = None,
+        traffic: TrafficConfig | None = None,
+        config: TrackEnvConfig | None = None,
+        track: Any = None,
+        backend: str | None = None,
+        gui: bool | None = None,
+        sumo_seed: int | None = None,
+        **overrides: Any,
+    ) -> None:
+        if net_file is None:
+            from memphis_sumo.scenario import Scenario, default_scenario_path, load_scenario
+
+            if scenario is None:
+                scenario = default_scenario_path()
+            if not isinstance(scenario, Scenario):
+                scenario = load_scenario(Path(scenario))
+            files = scenario.sumo_files()
+            net_file, routes_file = files.net_file, files.routes_file
+            traffic = traffic or scenario.traffic_config()
+            config = config or scenario.env_config()
+            if traffic.duration_s is None and files.end_s is not None:
+                traffic = dataclasses.replace(traffic, duration_s=files.end_s)
+        traffic = traffic or TrafficConfig()
+        changes: dict[str, Any] = {}
+        if backend is not None:
+            changes["backend"] = check_backend_name(backend)
+        if gui is not None:
+            changes["gui"] = gui
+            if gui and backend is None:
+                changes["backend"] = "traci"
+        if sumo_seed is not None:
+            changes["sumo_seed"] = int(sumo_seed)
+        if changes:
+            traffic = dataclasses.replace(traffic, **changes)
+        try:
+            traffic.validate()
+        except ValueError as exc:
+            raise UserError(f"traffic: {exc}") from None
+        if traffic.max_steps is not None:
+            overrides.setdefault("max_steps", traffic.max_steps)
+        config = resolve_config(config, overrides)
+        self.net_file = Path(net_file)
+        self.routes_file = Path(routes_file) if routes_file else None
+        if not self.net_file.is_file():
+            raise UserError(f"{self.net_file}: SUMO net file not found")
+        if self.routes_file is not None and not self.routes_file.is_file():
+            raise UserError(f"{self.routes_file}: SUMO routes file not found")
+        super().__init__(config=config, render_mode=render_mode, track=track)
+
+        self.traffic = traffic
+        self.backend = Backend(traffic.backend, gui=traffic.gui)
+        if traffic.speed_actions:
+            self.action_space = spaces.Discrete(len(SPEED_ACTION_NAMES))
+        self.speed_mps = config.speed_mps
+        self._base_step_px = float(self.world.kernel_params[batch.P_STEP_PX])
+        self._obstacles_px = EMPTY_OBSTACLES
+        self._obstacle_ids: list[str] = []
+        self._ego_in_sumo = False
+        self._restart_needed = True
+        self._sumo_error: str | None = None
+        self._reset_seed: int | None = None
+        self._running = 0
+        self._teleports = 0
+        self.max_running = 0
+        self.sumo_restarts = 0
+
+    # -- SUMO lifecycle ---------------------------------------------------------------------
+    def _start_sumo(self, seed: int) -> None:
+        """Fresh SUMO run at the end of the warm-up (no ego yet); the ego is inserted next.
+
+        The warmed-up traffic comes from a saved SUMO state (see `warm_state_file`), so every
+        run with this seed starts from the very same state, on either backend, and the
+        warm-up is simulated once per seed rather than once per episode.
+        """
+        args = sumo_args(
+            str(self.net_file),
+            str(self.routes_file) if self.routes_file else None,
+            step_length_s=self.config.dt_s,
+            seed=seed,
+        )
+        warm_steps = int(round(self.traffic.warmup_s / self.config.dt_s))
+        if warm_steps > 0:
+            state = warm_state_file(args, warm_steps)
+            if not state.is_file():
+                log.info(
+                    "SUMO (%s): warming up traffic for %d steps", self.backend.name, warm_steps
+                )
+                self.backend.start([*args, *WARM_SAVE_OPTIONS])
+                for _ in range(warm_steps):
+                    self.backend.step()
+                tmp = state.with_name(f".{state.name}.{os.getpid()}.tmp.xml.gz")
+                self.backend.save_state(str(tmp))
+                self.backend.close()
+                os.replace(tmp, state)
+            args = [*args, "--load-state", str(state)]
+        self.backend.start(args)
+        self.sumo_restarts += 1
+        self._ego_in_sumo = False
+        self._teleports = 0
+        self._running = self.backend.running_count()
+        self.max_running = max(self.max_running, self._running)
+
+    def _needs_restart(self) -> bool:
+        if self._restart_needed or not self.backend.is_running or self.traffic.restart_each_episode:
+            return True
+        if self._reset_seed is not None:
+            return True  # reset(seed=...) promises a reproducible episode: fresh traffic
+        end = self.traffic.duration_s
+        return end is not None and self.backend.time_s() >= end - 1.0
+
+    def _ego_front_m(self, x_px: float, y_px: float, h: float) -> tuple[float, float, float]:
+        """SUMO pose of the ego: front-bumper centre (m) and SUMO angle (deg clockwise from N)."""
+        w = self.world
+        hl = w.kernel_params[batch.P_HALF_LENGTH_PX]
+        fx = w.x_min_m + (x_px + hl * math.cos(h)) * w.m_per_px
+        fy = w.y_max_m - (y_px - hl * math.sin(h)) * w.m_per_px
+        return fx, fy, 90.0 - math.degrees(h)
+
+    def _on_reset(self, options: dict[str, Any]) -> None:
+        self._obstacles_px = EMPTY_OBSTACLES
+        self._obstacle_ids = []
+        self._sumo_error = None
+        self.speed_mps = self.config.speed_mps
+        self.world.kernel_params[batch.P_STEP_PX] = self._base_step_px
+        x, y, h = self.pose_px()
+        fx, fy, angle = self._ego_front_m(x, y, h)
+        try:
+            if self._needs_restart():
+                if self._reset_seed is not None:  # reproducible: the same seed, the same traffic
+                    seed = int(self._reset_seed)
+                else:
+                    seed = self.traffic.sumo_seed + self.sumo_restarts
+                self._start_sumo(seed)
+                self._restart_needed = False
+            self._running = self.backend.running_count()  # re-synced each episode
+            if self._ego_in_sumo and EGO_ID not in self.backend.vehicle_ids():
+                log.warning("the ego left the SUMO simulation between episodes; re-inserting it")
+                self._ego_in_sumo = False
+            if not self._ego_in_sumo:
+                self.backend.add_ego(
+                    EGO_ID,
+                    fx,
+                    fy,
+                    angle,
+                    length_m=self.config.car_length_m,
+                    width_m=self.config.car_width_m,
+                )
+                self.backend.subscribe_context(EGO_ID, self.traffic.context_radius_m)
+                self._ego_in_sumo = True
+            else:
+                self.backend.move(EGO_ID, fx, fy, angle)
+        except SumoError as exc:
+            self._fail(exc)
+
+    def _fail(self, exc: BaseException) -> None:
+        """Record a SUMO failure: the episode ends, the next reset restarts SUMO."""
+        self._sumo_error = str(exc)
+        self._restart_needed = True
+        self._ego_in_sumo = False
+        log.error("SUMO error, ending the episode (next reset restarts SUMO): %s", exc)
+        try:
+            self.backend.close()
+        except Exception:  # pragma: no cover - close already swallows and kills
+            pass
+
+    # -- gymnasium API ----------------------------------------------------------------------
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        """Spawn (as on the track) amid the traffic; a spawn on top of a SUMO vehicle waits for
+        the traffic to move on, then tries random poses on the circuit."""
+        self._reset_seed = seed
+        options = dict(options or {})
+        obs, info = super().reset(seed=seed, options=options)
+        self._reset_seed = None
+        for attempt in range(1, _SPAWN_ATTEMPTS):
+            if self._sumo_error is not None or not self._spawn_blocked(info):
+                break
+            if attempt < _SPAWN_ATTEMPTS // 2:
+                self._idle_sumo(_SPAWN_WAIT_STEPS)
+            else:
+                options["pose_m"] = self.world.spawn_poses_m(1, self.np_random, True)[0]
+            obs, info = super().reset(options=options)
+        if self._sumo_error is not None:  # SUMO failed while starting: one fresh try, then stop
+            first = self._sumo_error
+            self._reset_seed = seed
+            obs, info = super().reset(seed=seed, options=options)
+            self._reset_seed = None
+            if self._sumo_error is not None:
+                raise SumoError(f"SUMO cannot start this scenario: {first}")
+        return obs, info
+
+    def _spawn_blocked(self, info: dict[str, Any]) -> bool:
+        """A collision at the spawn, or a SUMO vehicle closer than spawn_clearance_m."""
+        if info["collision_type"] is not None:
+            return True
+        obstacles = self._obstacles_px
+        if not len(obstacles):
+            return False
+        x, y, _ = self.pose_px()
+        reach = self.world.kernel_params[batch.P_HALF_LENGTH_PX] + obstacles[:, 3]
+        reach = reach + self.traffic.spawn_clearance_m / self.world.m_per_px
+        gaps = np.hypot(obstacles[:, 0] - x, obstacles[:, 1] - y)
+        return bool((gaps < reach).any())
+
+    def _idle_sumo(self, steps: int) -> None:
+        """Let the traffic move on while the ego stands still at its pose (re-pushed every
+        step: a SUMO vehicle left alone would drive on by itself and leave its route)."""
+        fx, fy, angle = self._ego_front_m(*self.pose_px())
+        try:
+            for _ in range(steps):
+                self.backend.move(EGO_ID, fx, fy, angle)
+                self.backend.step()
+                departed, arrived, teleports = self.backend.step_counts()
+                self._running += departed - arrived
+                self._teleports += teleports
+        except SumoError as exc:
+            self._fail(exc)
+
+    def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        a = int(action)
+        if self.traffic.speed_actions and a in (FASTER, SLOWER):
+            delta = self.traffic.speed_delta_mps * (1.0 if a == FASTER else -1.0)
+            self.speed_mps = min(
+                self.traffic.max_speed_mps, max(self.traffic.min_speed_mps, self.speed_mps + delta)
+            )
+            self.world.kernel_params[batch.P_STEP_PX] = (
+                self.speed_mps * self.config.dt_s / self.world.m_per_px
+            )
+            a = STRAIGHT
+        elif not 0 <= a < N_ACTIONS:
+            names = SPEED_ACTION_NAMES if self.traffic.speed_actions else SPEED_ACTION_NAMES[:3]
+            raise ValueError(f"action: expected 0..{len(names) - 1} ({', '.join(names)}), got {a}")
+        return super().step(a)
+
+    def close(self) -> None:
+        """Close SUMO (no process left behind) and the renderer."""
+        self.backend.close()
+        self._ego_in_sumo = False
+        self._restart_needed = True
+        super().close()
+
+    # -- stages -----------------------------------------------------------------------------
+    def _obstacles(self) -> np.ndarray:
+        return self._obstacles_px
+
+    def _simulate(self, action: int) -> None:
+        """Predict the ego pose, push it to SUMO, step SUMO, read traffic, then the kernel."""
+        w = self.world
+        if self._sumo_error is None:
+            s = w.state[0]
+            p = w.kernel_params
+            nx, ny, nh = advance(
+                s[batch.X], s[batch.Y], s[batch.H], STEER_SIGN[action],
+                p[batch.P_STEP_PX], p[batch.P_YAW_STEP_RAD],
+            )  # fmt: skip
+            fx, fy, angle = self._ego_front_m(nx, ny, nh)
+            try:
+                be = self.backend
+                # a vanished ego fails here (or in the step, through its context
+                # subscription) with "Vehicle 'ego' is not known": a SumoError either way
+                be.move(EGO_ID, fx, fy, angle)
+                be.step()
+                self._read_traffic(be.context(EGO_ID))
+                departed, arrived, teleports = be.step_counts()
+                self._running += departed - arrived
+                self._teleports += teleports
+                if self._running > self.max_running:
+                    self.max_running = self._running
+            except SumoError as exc:
+                self._fail(exc)
+                self._obstacles_px = EMPTY_OBSTACLES
+                self._obstacle_ids = []
+        w.actions[0] = action
+        w.step(w.actions, self._obstacles_px)
+        if w.state[0, batch.PROGRESS] >= 1.0:
+            self.lap_completed = True
+
+    def _read_traffic(self, context: dict[str, dict[int, Any]]) -> None:
+        """SUMO vehicles (front-bumper position, angle, size) -> (K, 5) pixel rectangles.
+
+        A plain loop: K is a handful of vehicles, where numpy's per-call overhead would cost
+        more than the arithmetic.
+        """
+        w = self.world
+        x0, y0, inv = w.x_min_m, w.y_max_m, 1.0 / w.m_per_px
+        ids: list[str] = []
+        rows: list[tuple[float, float, float, float, float]] = []
+        for vid, v in context.items():
+            if vid == EGO_ID:
+                continue
+            fx, fy = v[VAR_POSITION]
+            h = math.radians(90.0 - v[VAR_ANGLE])
+            half = 0.5 * v[VAR_LENGTH]
+            ids.append(vid)
+            rows.append((
+                (fx - half * math.cos(h) - x0) * inv,
+                (y0 - fy + half * math.sin(h)) * inv,
+                h,
+                half * inv,
+                0.5 * v[VAR_WIDTH] * inv,
+            ))  # fmt: skip
+        self._obstacle_ids = ids
+        self._obstacles_px = np.array(rows, dtype=np.float64) if rows else EMPTY_OBSTACLES
+
+    def _terminated(self) -> bool:
+        return self._sumo_error is None and super()._terminated()
+
+    def _truncated(self) -> bool:
+        return self._sumo_error is not None or super()._truncated()
+
+    def _info(self) -> dict[str, Any]:
+        info = super()._info()
+        hit = info.get("hit_obstacle", -1)
+        vehicle = None
+        oncoming = False
+        if info["collision_type"] == "vehicle" and 0 <= hit < len(self._obstacle_ids):
+            vehicle = self._obstacle_ids[hit]
+            # head-on-ish: the vehicle hit was heading more than 90 deg away from the ego
+            oncoming = math.cos(self._obstacles_px[hit, 2] - info["heading_rad"]) < 0.0
+        info.update(
+            collision_vehicle=vehicle,
+            collision_oncoming=oncoming,
+            vehicles_nearby=len(self._obstacle_ids),
+            sumo_running=self._running,
+            sumo_teleported=self._teleports,
+            sumo_error=self._sumo_error is not None,
+            sumo_error_message=self._sumo_error,
+            speed_mps=self.speed_mps,
+            backend=self.backend.name,
+        )
+        return info
+
+    def _caption(self) -> str:
+        return f"{super()._caption()}  vehicles near {len(self._obstacle_ids)}  running {self._running}"

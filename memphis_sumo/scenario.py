@@ -1,0 +1,226 @@
+"""Scenario files: one TOML naming every stage (network, track, env, traffic) of a run.
+
+    name = "rush_hour"
+    [network]  # memphis_sumo.sumo.build.BuildConfig fields (built on demand, cached) ...
+    [network]  # ... or any SUMO net: net_file = "...", routes_file = "..." (paths relative
+               #     to the scenario file)
+    [track]    # memphis_sumo.track.RasteriseConfig: circuit, mode, resolution
+    [env]      # memphis_sumo.envs.track_env.TrackEnvConfig: the ego car, sensors, reward
+    [traffic]  # memphis_sumo.envs.traffic_config.TrafficConfig; absent/enabled=false: no SUMO
+
+The same file drives `train`, `evaluate` and `traffic`. The track is always rasterised from
+the scenario's own SUMO net, so pixels and SUMO metres line up through the track's transform.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from memphis_sumo import paths
+from memphis_sumo.config import from_dict, load_toml
+from memphis_sumo.envs.traffic_config import TrafficConfig
+from memphis_sumo.errors import UserError
+
+TOP_LEVEL_KEYS = ("name", "description", "network", "track", "env", "traffic")
+DEFAULT_SCENARIO = "light_traffic.toml"
+
+
+def default_scenario_path() -> Path:
+    """The scenario `MemphisTraffic-v0` uses when given none."""
+    return paths.SCENARIOS_DIR / DEFAULT_SCENARIO
+
+
+@dataclass(frozen=True)
+class ExternalNetwork:
+    """A SUMO net (and optional routes) built elsewhere, used as it is."""
+
+    net_file: Path
+    routes_file: Path | None = None
+    end_s: float | None = None  # when the routes' departures end (None: SUMO runs dry)
+
+
+@dataclass(frozen=True)
+class SumoFiles:
+    """The files SUMO loads for a scenario, and when its traffic ends."""
+
+    net_file: Path
+    routes_file: Path | None
+    end_s: float | None
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A parsed scenario file; `make_env` builds the env it describes."""
+
+    name: str
+    description: str
+    path: Path | None
+    network: Any  # BuildConfig | ExternalNetwork
+    track: Any  # RasteriseConfig (its net is the scenario's net)
+    env: Any  # TrackEnvConfig without track (the scenario sets it)
+    traffic: TrafficConfig | None
+
+    @property
+    def has_traffic(self) -> bool:
+        return self.traffic is not None and self.traffic.enabled
+
+    def sumo_files(self, progress: bool = False) -> SumoFiles:
+        """The net and routes, building the network first if it is a (cached) build."""
+        if isinstance(self.network, ExternalNetwork):
+            return SumoFiles(self.network.net_file, self.network.routes_file, self.network.end_s)
+        from memphis_sumo.sumo.build import build_network
+
+        build = build_network(self.network, progress=progress)
+        return SumoFiles(build.net_file, build.routes_file, float(self.network.end_s))
+
+    def net_file(self) -> Path:
+        """The SUMO net without building routes when it is an external one."""
+        if isinstance(self.network, ExternalNetwork):
+            return self.network.net_file
+        return Path(self.network.out) / f"{self.network.name}.net.xml"
+
+    def env_config(self) -> Any:
+        """The TrackEnvConfig with the scenario's track (rasterised from the scenario's net)."""
+        self.sumo_files()  # make sure the net exists before the track env rasterises it
+        return dataclasses.replace(self.env, track=self.track)
+
+    def traffic_config(self) -> TrafficConfig:
+        return self.traffic if self.traffic is not None else TrafficConfig(enabled=False)
+
+    def make_env(self, render_mode: str | None = None, seed: int | None = None, **overrides: Any):
+        """MemphisTrafficEnv when the scenario has traffic, else MemphisTrackEnv.
+
+        `seed` seeds SUMO's driver randomness (traffic envs); `overrides` are TrackEnvConfig
+        fields (e.g. random_spawn=True), plus `backend` and `gui` for traffic envs.
+        """
+        config = self.env_config()
+        if not self.has_traffic:
+            from memphis_sumo.envs.track_env import MemphisTrackEnv
+
+            return MemphisTrackEnv(config=config, render_mode=render_mode, **overrides)
+        from memphis_sumo.envs.traffic_env import MemphisTrafficEnv
+
+        files = self.sumo_files()
+        traffic = self.traffic_config()
+        if traffic.duration_s is None and files.end_s is not None:
+            traffic = dataclasses.replace(traffic, duration_s=files.end_s)
+        return MemphisTrafficEnv(
+            render_mode=render_mode,
+            net_file=files.net_file,
+            routes_file=files.routes_file,
+            traffic=traffic,
+            config=config,
+            sumo_seed=seed,
+            **overrides,
+        )
+
+    def make_vector_env(self, num_envs: int, seed: int = 0, **kwargs: Any):
+        """`num_envs` envs of this scenario in subprocesses (libsumo: one sim per process)."""
+        from memphis_sumo.envs.traffic_vector import make_traffic_vector_env
+
+        return make_traffic_vector_env(self, num_envs, seed=seed, **kwargs)
+
+
+def _resolve(base: Path, value: Any) -> Any:
+    if isinstance(value, str):
+        p = Path(value).expanduser()
+        return str(p if p.is_absolute() else (base / p).resolve())
+    return value
+
+
+def _network(data: Any, base: Path, where: str, stem: str) -> Any:
+    if not isinstance(data, dict):
+        raise UserError(f"{where}: expected a table, got {type(data).__name__}")
+    data = dict(data)
+    if "net_file" in data:
+        for key in ("net_file", "routes_file"):
+            if key in data:
+                data[key] = _resolve(base, data[key])
+        net = from_dict(ExternalNetwork, data, where)
+        if not net.net_file.is_file():
+            raise UserError(f"{where}.net_file: SUMO net {net.net_file} not found")
+        if net.routes_file is not None and not net.routes_file.is_file():
+            raise UserError(f"{where}.routes_file: SUMO routes {net.routes_file} not found")
+        return net
+    from memphis_sumo.sumo.build import BuildConfig
+
+    for key in ("osm", "out"):
+        if key in data:
+            data[key] = _resolve(base, data[key])
+    config = from_dict(BuildConfig, data, where)
+    if "osm" in data and not Path(config.osm).is_file():
+        raise UserError(f"{where}.osm: OSM file {config.osm} not found")
+    if "out" not in data and data:
+        # own build directory, so scenarios with different traffic do not rebuild each other
+        config = dataclasses.replace(config, out=paths.NETWORKS_DIR / f"{config.name}-{stem}")
+    return config
+
+
+def _track(data: Any, net_file: Path, where: str) -> Any:
+    try:
+        from memphis_sumo.track import RasteriseConfig
+    except ImportError:  # the package may not re-export it
+        from memphis_sumo.track.build import RasteriseConfig
+
+    if not isinstance(data, dict):
+        raise UserError(f"{where}: expected a table, got {type(data).__name__}")
+    if "net" in data:
+        raise UserError(f"{where}.net: the track is rasterised from [network]; remove this key")
+    config = from_dict(RasteriseConfig, data, where)
+    return dataclasses.replace(config, net=net_file)
+
+
+def _env(data: Any, where: str) -> Any:
+    from memphis_sumo.envs.track_env import TrackEnvConfig
+
+    if not isinstance(data, dict):
+        raise UserError(f"{where}: expected a table, got {type(data).__name__}")
+    for key in ("track", "track_dir"):
+        if key in data:
+            raise UserError(f"{where}.{key}: set the track in the [track] table instead")
+    return from_dict(TrackEnvConfig, data, where)
+
+
+def load_scenario(path: Path) -> Scenario:
+    """Parse and validate a scenario file; any bad key, type or file is a UserError."""
+    path = Path(path)
+    data = load_toml(path)
+    where = str(path)
+    unknown = sorted(set(data) - set(TOP_LEVEL_KEYS))
+    if unknown:
+        raise UserError(
+            f"{where}: unknown key {unknown[0]!r} (expected one of: {', '.join(TOP_LEVEL_KEYS)})"
+        )
+    name = data.get("name", path.stem)
+    description = data.get("description", "")
+    for key, value in (("name", name), ("description", description)):
+        if not isinstance(value, str):
+            raise UserError(f"{where}: {key}: expected a string, got {value!r}")
+    base = path.resolve().parent
+    network = _network(data.get("network", {}), base, f"{where}: [network]", path.stem)
+    scenario_net = (
+        network.net_file
+        if isinstance(network, ExternalNetwork)
+        else Path(network.out) / f"{network.name}.net.xml"
+    )
+    track = _track(data.get("track", {}), scenario_net, f"{where}: [track]")
+    env = _env(data.get("env", {}), f"{where}: [env]")
+    traffic = None
+    if "traffic" in data:
+        traffic = from_dict(TrafficConfig, data["traffic"], f"{where}: [traffic]")
+        if traffic.enabled and isinstance(network, ExternalNetwork) and not network.routes_file:
+            raise UserError(
+                f"{where}: [traffic] needs [network].routes_file (no routes, no traffic)"
+            )
+    return Scenario(
+        name=name,
+        description=description,
+        path=path,
+        network=network,
+        track=track,
+        env=env,
+        traffic=traffic,
+    )

@@ -1,0 +1,430 @@
+"""One interface over SUMO's two control APIs: libsumo (in-process) and traci (socket, sumo-gui).
+
+The traffic env talks to SUMO only through `Backend`, so switching API is a constructor
+argument. Both modules are imported lazily (never when `memphis_sumo` is imported). Every SUMO
+failure (a TraCI exception, a lost connection, a dead sumo process) surfaces as `SumoError`.
+libsumo runs one simulation per process: a second concurrent libsumo Backend in the same
+process falls back to traci with a warning (or is refused with `fallback_to_traci=False`);
+for parallel libsumo envs use subprocesses (`envs.traffic_vector`).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import itertools
+import logging
+import os
+import subprocess
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any, Literal
+
+from memphis_sumo.errors import UserError
+from memphis_sumo.sumo import locate
+
+log = logging.getLogger(__name__)
+
+BackendName = Literal["libsumo", "traci"]
+BACKENDS: tuple[str, ...] = ("libsumo", "traci")
+
+# TraCI variable ids (stable across SUMO versions; see traci/constants.py).
+VAR_POSITION = 0x42
+VAR_ANGLE = 0x43
+VAR_LENGTH = 0x44
+VAR_WIDTH = 0x4D
+VAR_ROAD_ID = 0x50
+VAR_DEPARTED_VEHICLES_NUMBER = 0x73
+VAR_ARRIVED_VEHICLES_NUMBER = 0x79
+VAR_TELEPORT_STARTING_VEHICLES_NUMBER = 0x75
+STEP_COUNT_VARS = (
+    VAR_DEPARTED_VEHICLES_NUMBER,
+    VAR_ARRIVED_VEHICLES_NUMBER,
+    VAR_TELEPORT_STARTING_VEHICLES_NUMBER,
+)
+CMD_GET_VEHICLE_VARIABLE = 0xA4
+CONTEXT_VARS = (VAR_POSITION, VAR_ANGLE, VAR_LENGTH, VAR_WIDTH)
+
+_labels = itertools.count()
+_libsumo_owner: Backend | None = None
+
+
+class SumoError(RuntimeError):
+    """SUMO failed while running: a TraCI error, a lost connection or a vanished vehicle."""
+
+
+def check_backend_name(name: str, where: str = "backend") -> BackendName:
+    """`name` if it is 'libsumo' or 'traci', else a UserError naming `where`."""
+    if name not in BACKENDS:
+        raise UserError(f"{where}: expected 'libsumo' or 'traci', got {name!r}")
+    return name  # type: ignore[return-value]
+
+
+def _import_libsumo() -> Any:
+    # libsumo's __init__ points SUMO_HOME at the sumo_data wheel when it is unset; set the real
+    # installation first so `locate` keeps finding tools/.
+    os.environ.setdefault("SUMO_HOME", str(locate.sumo_home()))
+    import libsumo
+
+    return libsumo
+
+
+def _import_traci() -> Any:
+    os.environ.setdefault("SUMO_HOME", str(locate.sumo_home()))
+    import traci
+
+    return traci
+
+
+class Backend:
+    """A SUMO simulation driven through libsumo or traci; one instance owns one connection.
+
+    `start(args)` launches SUMO with command-line `args` (without the binary); the domain
+    methods below are the few calls the traffic env needs, each raising `SumoError` on failure.
+    """
+
+    def __init__(
+        self, name: str = "libsumo", gui: bool = False, fallback_to_traci: bool = True
+    ) -> None:
+        self.name: BackendName = check_backend_name(name)
+        self.requested = self.name
+        self.fallback_to_traci = fallback_to_traci
+        if gui and self.name != "traci":
+            raise UserError("gui: sumo-gui needs backend 'traci' (libsumo has no GUI)")
+        self.gui = gui
+        self._api: Any = None  # libsumo module or traci Connection
+        self._errors: tuple[type[BaseException], ...] = ()
+        self._process: subprocess.Popen | None = None
+        self.label: str | None = None
+
+    # --- lifecycle -----------------------------------------------------------------------
+
+    @property
+    def is_running(self) -> bool:
+        return self._api is not None
+
+    @property
+    def pid(self) -> int | None:
+        """The sumo process id under traci (None under libsumo: SUMO runs in this process)."""
+        return self._process.pid if self._process is not None else None
+
+    def start(self, args: Sequence[str]) -> None:
+        """Start SUMO with `args` (e.g. ['-n', net, '-r', routes, ...]); closes a running one."""
+        global _libsumo_owner
+        self.close()
+        binary = str(locate.binary("sumo-gui" if self.gui else "sumo"))
+        cmd = [binary, *map(str, args)]
+        if self.gui:  # run without waiting for the play button; close with the connection
+            cmd += ["--start", "true", "--quit-on-end", "true"]
+        if self.name == "libsumo" and _libsumo_owner is not None and _libsumo_owner is not self:
+            if not self.fallback_to_traci:
+                raise SumoError(
+                    "libsumo runs one simulation per process and another env holds it; "
+                    "use backend 'traci' or run the envs in subprocesses"
+                )
+            log.warning(
+                "libsumo runs one simulation per process and another env holds it: "
+                "this env uses traci instead (same results, slower)"
+            )
+            self.name = "traci"
+        if self.name == "libsumo":
+            libsumo = _import_libsumo()
+            self._errors = (libsumo.TraCIException, libsumo.FatalTraCIError)
+            try:
+                libsumo.start(cmd)
+            except self._errors as exc:
+                raise SumoError(f"sumo failed to start: {exc}") from None
+            _libsumo_owner = self
+            self._api = libsumo
+        else:
+            traci = _import_traci()
+            self._errors = (traci.TraCIException, traci.FatalTraCIError, OSError)
+            self.label = f"memphis-{os.getpid()}-{next(_labels)}"
+            self._api = self._start_traci(traci, cmd)
+            self._process = getattr(self._api, "_process", None)
+            try:  # the per-step counts then arrive with each step's answer: no round trips
+                self._api.simulation.subscribe(list(STEP_COUNT_VARS))
+            except self._errors as exc:
+                raise self._fail("simulation.subscribe", exc) from None
+        log.debug("started %s (%s): %s", self.name, self.label or "in-process", " ".join(cmd))
+
+    def _start_traci(self, traci: Any, cmd: list[str]) -> Any:
+        """Launch sumo on a free port and connect, polling every 50 ms (traci.start waits a
+        whole second before its first retry, which dominated every restart)."""
+        for _attempt in range(3):  # a port taken between choosing and binding: try another
+            port = traci.getFreeSocketPort()
+            process = subprocess.Popen(
+                [*cmd, "--remote-port", str(port)],
+                stdout=subprocess.DEVNULL,
+                stdin=subprocess.DEVNULL,
+            )
+            try:
+                # traci prints " Retrying in ... seconds" while sumo boots: keep stdout clean
+                with contextlib.redirect_stdout(io.StringIO()):
+                    return traci.connect(
+                        port, numRetries=600, proc=process, waitBetweenRetries=0.05,
+                        label=self.label,
+                    )  # fmt: skip
+            except self._errors as exc:
+                exited = process.poll() is not None  # sumo itself failed: no point retrying
+                if not exited:
+                    process.kill()
+                process.wait()
+                _forget_traci_label(self.label or "")
+                if exited:
+                    raise SumoError(
+                        f"sumo failed to start (exit code {process.returncode}; its error "
+                        "is printed above)"
+                    ) from None
+                error = exc
+        raise SumoError(f"sumo failed to start: {error}")
+
+    def close(self) -> None:
+        """Close the connection and make sure no sumo process is left behind; idempotent."""
+        global _libsumo_owner
+        api, self._api = self._api, None
+        if api is None:
+            return
+        try:
+            api.close()
+        except Exception as exc:  # a crashed sumo cannot be closed politely
+            log.debug("closing %s raised %s", self.name, exc)
+            if self.name == "traci" and self.label is not None:
+                _forget_traci_label(self.label)
+        if self.name == "libsumo":
+            _libsumo_owner = None
+        if self._process is not None:
+            if self._process.poll() is None:
+                self._process.kill()
+            self._process.wait()
+            self._process = None
+
+    def __del__(self) -> None:  # pragma: no cover - best effort on garbage collection
+        try:
+            self.close()
+        except Exception:
+            pass
+
+    # --- simulation ----------------------------------------------------------------------
+
+    def _fail(self, what: str, exc: BaseException) -> SumoError:
+        if self._process is not None and self._process.poll() is not None:
+            return SumoError(f"sumo exited with code {self._process.returncode} ({what}: {exc})")
+        return SumoError(f"{what}: {exc}")
+
+    def step(self) -> None:
+        """Advance SUMO by one step."""
+        try:
+            self._api.simulationStep()
+        except self._errors as exc:
+            raise self._fail("simulationStep", exc) from None
+
+    def time_s(self) -> float:
+        try:
+            return float(self._api.simulation.getTime())
+        except self._errors as exc:
+            raise self._fail("getTime", exc) from None
+
+    def running_count(self) -> int:
+        """Vehicles currently on the road (the ego included if it is in)."""
+        try:
+            return int(self._api.vehicle.getIDCount())
+        except self._errors as exc:
+            raise self._fail("vehicle.getIDCount", exc) from None
+
+    def teleports_started(self) -> int:
+        """Vehicles that started a teleport in the last step."""
+        try:
+            return int(self._api.simulation.getStartingTeleportNumber())
+        except self._errors as exc:
+            raise self._fail("getStartingTeleportNumber", exc) from None
+
+    def step_counts(self) -> tuple[int, int, int]:
+        """(departed, arrived, teleports started) in the last step: cheap running totals."""
+        try:
+            if self.name == "libsumo":
+                sim = self._api.simulation
+                return (
+                    sim.getDepartedNumber(),
+                    sim.getArrivedNumber(),
+                    sim.getStartingTeleportNumber(),
+                )
+            r = self._api.simulation.getSubscriptionResults()
+            return tuple(int(r.get(v, 0)) for v in STEP_COUNT_VARS)  # type: ignore[return-value]
+        except self._errors as exc:
+            raise self._fail("step counts", exc) from None
+
+    def pending_count(self) -> int:
+        """Vehicles loaded but still waiting to depart plus those running (SUMO's minimum)."""
+        try:
+            return int(self._api.simulation.getMinExpectedNumber())
+        except self._errors as exc:
+            raise self._fail("getMinExpectedNumber", exc) from None
+
+    def save_state(self, path: str) -> None:
+        try:
+            self._api.simulation.saveState(path)
+        except self._errors as exc:
+            raise self._fail("saveState", exc) from None
+
+    def road_at(self, x_m: float, y_m: float) -> str:
+        """The id of the edge nearest to SUMO x/y (for the ego's first route)."""
+        try:
+            edge, _pos, _lane = self._api.simulation.convertRoad(x_m, y_m, False, "passenger")
+        except self._errors as exc:
+            raise self._fail("convertRoad", exc) from None
+        return str(edge)
+
+    # --- the ego -------------------------------------------------------------------------
+
+    def add_ego(
+        self,
+        ego_id: str,
+        x_m: float,
+        y_m: float,
+        angle_deg: float,
+        *,
+        length_m: float,
+        width_m: float,
+        color: tuple[int, int, int, int] = (255, 40, 40, 255),
+        base_type: str = "DEFAULT_VEHTYPE",
+    ) -> None:
+        """Insert a vehicle of its own vType `<ego_id>_type` at a pose; SUMO never drives it.
+
+        Its speed and lane-change modes are zeroed so SUMO applies no safety checks to it; the
+        env moves it every step with `move`.
+        """
+        api = self._api
+        type_id = f"{ego_id}_type"
+        route_id = f"{ego_id}_route"
+        try:
+            if type_id not in api.vehicletype.getIDList():
+                api.vehicletype.copy(base_type, type_id)
+                api.vehicletype.setLength(type_id, length_m)
+                api.vehicletype.setWidth(type_id, width_m)
+                api.vehicletype.setColor(type_id, color)
+                api.vehicletype.setVehicleClass(type_id, "passenger")
+            edge = self.road_at(x_m, y_m)
+            if route_id not in api.route.getIDList():
+                api.route.add(route_id, [edge])
+            api.vehicle.add(ego_id, route_id, typeID=type_id, depart="now")
+            api.vehicle.setSpeedMode(ego_id, 0)
+            api.vehicle.setLaneChangeMode(ego_id, 0)
+            api.vehicle.moveToXY(ego_id, "", -1, x_m, y_m, angle_deg, 2)
+        except self._errors as exc:
+            raise self._fail(f"inserting {ego_id}", exc) from None
+
+    def remove(self, vehicle_id: str) -> None:
+        try:
+            self._api.vehicle.remove(vehicle_id)
+        except self._errors as exc:
+            raise self._fail(f"removing {vehicle_id}", exc) from None
+
+    def move(self, vehicle_id: str, x_m: float, y_m: float, angle_deg: float) -> None:
+        """Place a vehicle at SUMO x/y (front bumper centre) with SUMO angle (deg, cw from N)."""
+        try:
+            self._api.vehicle.moveToXY(vehicle_id, "", -1, x_m, y_m, angle_deg, 2)
+        except self._errors as exc:
+            raise self._fail(f"moveToXY {vehicle_id}", exc) from None
+
+    def set_speed(self, vehicle_id: str, speed_mps: float) -> None:
+        try:
+            self._api.vehicle.setSpeed(vehicle_id, speed_mps)
+        except self._errors as exc:
+            raise self._fail(f"setSpeed {vehicle_id}", exc) from None
+
+    def subscribe_vehicle(self, vehicle_id: str) -> None:
+        """Subscribe to one variable of `vehicle_id` so `is_present` costs no extra call."""
+        try:
+            self._api.vehicle.subscribe(vehicle_id, [VAR_ROAD_ID])
+        except self._errors as exc:
+            raise self._fail(f"subscribe {vehicle_id}", exc) from None
+
+    def is_present(self, vehicle_id: str) -> bool:
+        """Whether a subscribed vehicle is still in the simulation after the last step."""
+        try:
+            return bool(self._api.vehicle.getSubscriptionResults(vehicle_id))
+        except self._errors as exc:
+            raise self._fail(f"getSubscriptionResults {vehicle_id}", exc) from None
+
+    def subscribe_context(self, vehicle_id: str, radius_m: float) -> None:
+        """Subscribe to position, angle, length, width of every vehicle within `radius_m`."""
+        try:
+            self._api.vehicle.subscribeContext(
+                vehicle_id, CMD_GET_VEHICLE_VARIABLE, float(radius_m), list(CONTEXT_VARS)
+            )
+        except self._errors as exc:
+            raise self._fail(f"subscribeContext {vehicle_id}", exc) from None
+
+    def context(self, vehicle_id: str) -> dict[str, dict[int, Any]]:
+        """{vehicle id: {var: value}} from the context subscription of `vehicle_id`."""
+        try:
+            return self._api.vehicle.getContextSubscriptionResults(vehicle_id) or {}
+        except self._errors as exc:
+            raise self._fail(f"getContextSubscriptionResults {vehicle_id}", exc) from None
+
+    def vehicle_ids(self) -> list[str]:
+        try:
+            return list(self._api.vehicle.getIDList())
+        except self._errors as exc:
+            raise self._fail("vehicle.getIDList", exc) from None
+
+
+def live_sumo_pids(marker: str) -> list[int]:
+    """Pids of live (non-zombie) processes whose command line mentions `marker` (a /proc scan;
+    Linux only, empty elsewhere): how tests check that no sumo is left behind."""
+    root = Path("/proc")
+    if not root.is_dir():  # pragma: no cover - non-Linux
+        return []
+    pids = []
+    for entry in root.iterdir():
+        if not entry.name.isdigit() or int(entry.name) == os.getpid():
+            continue
+        try:
+            cmdline = (entry / "cmdline").read_bytes().decode(errors="replace")
+            state = (entry / "stat").read_text().rsplit(")", 1)[1].split()[0]
+        except (OSError, IndexError):
+            continue
+        if marker in cmdline and state != "Z":
+            pids.append(int(entry.name))
+    return pids
+
+
+def _forget_traci_label(label: str) -> None:
+    """Drop a dead traci connection from traci's registry so its label can be reused."""
+    try:
+        import traci.connection as connection
+
+        connection._connections.pop(label, None)
+        if connection._connections.get("") is None:
+            connection._connections.pop("", None)
+    except Exception:  # pragma: no cover
+        pass
+
+
+def sumo_args(
+    net_file: str,
+    routes_file: str | None,
+    *,
+    step_length_s: float,
+    seed: int,
+    extra: Sequence[str] = (),
+) -> list[str]:
+    """The SUMO command line the traffic env uses (without the binary).
+
+    Collisions are detected by the env, not SUMO (`--collision.action none`); teleports of
+    jammed vehicles stay on with SUMO's default so gridlocks resolve.
+    """
+    args = [
+        "-n", str(net_file),
+        "--step-length", f"{step_length_s:g}",
+        "--seed", str(int(seed)),
+        "--no-step-log", "true",
+        "--no-warnings", "true",
+        "--collision.action", "none",
+        "--duration-log.disable", "true",
+        "--xml-validation", "never",
+    ]  # fmt: skip
+    if routes_file:
+        args += ["-r", str(routes_file)]
+    return args + list(extra)

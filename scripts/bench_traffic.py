@@ -1,0 +1,172 @@
+#!/usr/bin/env python
+"""Traffic env throughput on the rush-hour scenario, side by side in one run.
+
+Three figures on the same traffic (same net, routes, SUMO seed, step length, warmed-up state):
+  bare   SUMO's own `simulationStep` rate through libsumo, no ego, nothing else;
+  env    `MemphisTraffic-v0` steps/s under libsumo (ego pushed, context read, rays, collision);
+  traci  the same env under traci.
+Env figures time `env.step` only (the policy's forward pass is timed apart). An episode that
+ends is followed by an unseeded reset, which keeps the same SUMO run going, so all three cover
+the same stretch of simulated traffic. The machine may be shared, so the runs are interleaved
+in rounds (bare, libsumo env, traci env, bare again) and each round's ratio uses the two bare
+runs around it; medians over rounds are reported. The libsumo env run also splits its step
+time in-process into SUMO's `simulationStep` and everything else (the env's own work).
+Targets: env >= 80% of bare, env >= 300 steps/s, libsumo faster than traci.
+
+    python scripts/bench_traffic.py [--steps 2000] [--rounds 3] [--scenario FILE]
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def bare_rate(args: list[str], state: Path, steps: int) -> tuple[float, float]:
+    """libsumo simulationStep/s from the warmed-up state, no ego; mean vehicles running."""
+    from memphis_sumo.sumo.backend import Backend
+
+    be = Backend("libsumo")
+    be.start([*args, "--load-state", str(state)])
+    try:
+        running = []
+        t0 = time.perf_counter()
+        for i in range(steps):
+            be.step()
+            if i % 50 == 0:
+                running.append(be.running_count())
+        elapsed = time.perf_counter() - t0
+    finally:
+        be.close()
+    return steps / elapsed, float(np.mean(running))
+
+
+def env_rate(scenario, backend: str, steps: int, seed: int) -> dict[str, float]:
+    """env.step/s for the priority policy, and the share of it spent in SUMO's step."""
+    from memphis_sumo.agents.priority import PriorityPolicy
+
+    env = scenario.make_env(backend=backend)
+    policy = PriorityPolicy(int(env.observation_space.shape[0]))
+    try:
+        obs, info = env.reset(seed=seed)  # SUMO seed = seed: the bare run's warmed-up state
+        be = env.backend
+        sumo_step = be.step
+        in_sumo = [0.0]
+
+        def timed_step() -> None:
+            t = time.perf_counter()
+            sumo_step()
+            in_sumo[0] += time.perf_counter() - t
+
+        be.step = timed_step  # instance attribute: times SUMO's share of each env.step
+        step_s = act_s = sumo_s = 0.0
+        running, nearby, episodes = [], [], 1
+        for _ in range(steps):
+            t0 = time.perf_counter()
+            action = int(policy.act(obs[None])[0])
+            t1 = time.perf_counter()
+            in_sumo[0] = 0.0
+            obs, _, terminated, truncated, info = env.step(action)
+            t2 = time.perf_counter()
+            act_s += t1 - t0
+            step_s += t2 - t1
+            sumo_s += in_sumo[0]
+            running.append(info["sumo_running"])
+            nearby.append(info["vehicles_nearby"])
+            if terminated or truncated:
+                obs, info = env.reset()
+                episodes += 1
+    finally:
+        env.close()
+    return {
+        "steps_per_s": steps / step_s,
+        "own_us": 1e6 * (step_s - sumo_s) / steps,
+        "sumo_us": 1e6 * sumo_s / steps,
+        "policy_us": 1e6 * act_s / steps,
+        "running": float(np.mean(running)),
+        "nearby": float(np.mean(nearby)),
+        "episodes": episodes,
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--steps", type=int, default=2000, help="timed steps per run")
+    parser.add_argument("--rounds", type=int, default=3, help="interleaved rounds (median)")
+    parser.add_argument(
+        "--scenario", type=Path, default=ROOT / "scenarios" / "rush_hour.toml", help="scenario"
+    )
+    parser.add_argument("--seed", type=int, default=7, help="SUMO seed for all runs")
+    args = parser.parse_args()
+
+    import torch
+
+    torch.set_num_threads(1)
+    from memphis_sumo.envs.traffic_env import warm_state_file
+    from memphis_sumo.scenario import load_scenario
+    from memphis_sumo.sumo.backend import sumo_args
+
+    scenario = load_scenario(args.scenario)
+    print(f"scenario {scenario.name}: {scenario.description}")
+    env = scenario.make_env()  # build the network, rasterise the track, compile the kernels
+    env.reset(seed=args.seed)  # ... and cache the warmed-up SUMO state for this seed
+    env.close()
+    files = scenario.sumo_files()
+    dt = scenario.env.dt_s
+    run_args = sumo_args(
+        str(files.net_file), str(files.routes_file), step_length_s=dt, seed=args.seed
+    )
+    state = warm_state_file(run_args, int(round(scenario.traffic.warmup_s / dt)))
+    print(f"{args.steps} timed steps per run, {args.rounds} rounds, dt {dt} s, "
+          f"after {scenario.traffic.warmup_s:g} s of warm-up")  # fmt: skip
+
+    rows = []
+    for r in range(args.rounds):
+        b1, running = bare_rate(run_args, state, args.steps)
+        lib = env_rate(scenario, "libsumo", args.steps, args.seed)
+        tra = env_rate(scenario, "traci", args.steps, args.seed)
+        b2, _ = bare_rate(run_args, state, args.steps)
+        bare = 0.5 * (b1 + b2)
+        rows.append((bare, running, lib, tra))
+        print(f"round {r + 1}: bare {b1:.0f}/{b2:.0f}, libsumo env {lib['steps_per_s']:.0f}, "
+              f"traci env {tra['steps_per_s']:.0f} steps/s; libsumo env / bare "
+              f"{lib['steps_per_s'] / bare:.2f}")  # fmt: skip
+
+    def med(values) -> float:
+        return float(statistics.median(values))
+
+    bare = med(r[0] for r in rows)
+    lib_rate = med(r[2]["steps_per_s"] for r in rows)
+    tra_rate = med(r[3]["steps_per_s"] for r in rows)
+    ratio_bare = med(r[2]["steps_per_s"] / r[0] for r in rows)
+    ratio_traci = med(r[2]["steps_per_s"] / r[3]["steps_per_s"] for r in rows)
+    own_us = med(r[2]["own_us"] for r in rows)
+    sumo_us = med(r[2]["sumo_us"] for r in rows)
+    lib, tra = rows[0][2], rows[0][3]
+
+    print(f"\nmedians over {args.rounds} rounds")
+    print(f"{'run':<22} {'steps/s':>9} {'running':>8} {'nearby':>7} {'episodes':>8}")
+    print(f"{'bare SUMO (libsumo)':<22} {bare:>9.0f} {rows[0][1]:>8.0f} {'-':>7} {'-':>8}")
+    print(f"{'env, libsumo':<22} {lib_rate:>9.0f} {lib['running']:>8.0f} {lib['nearby']:>7.2f} "
+          f"{lib['episodes']:>8}")  # fmt: skip
+    print(f"{'env, traci':<22} {tra_rate:>9.0f} {tra['running']:>8.0f} {tra['nearby']:>7.2f} "
+          f"{tra['episodes']:>8}")  # fmt: skip
+    print(f"\nlibsumo env / bare SUMO : {ratio_bare:.2f}  (target >= 0.80: "
+          f"{'met' if ratio_bare >= 0.8 else 'NOT met'})")  # fmt: skip
+    print(f"libsumo env steps/s     : {lib_rate:.0f}  (target >= 300: "
+          f"{'met' if lib_rate >= 300 else 'NOT met'})")  # fmt: skip
+    print(f"libsumo / traci         : {ratio_traci:.2f}  (target > 1: "
+          f"{'met' if ratio_traci > 1 else 'NOT met'})")  # fmt: skip
+    print(f"in-process split of a libsumo env step: SUMO simulationStep {sumo_us:.0f} us, "
+          f"the env's own work {own_us:.0f} us ({own_us / sumo_us:.0%} of SUMO's step; "
+          f"target < 25%); priority policy {lib['policy_us']:.0f} us/step, not included")  # fmt: skip
+
+
+if __name__ == "__main__":
+    main()
