@@ -45,6 +45,18 @@ def test_default_track(uofm_network):
     assert "hand-digitised" in APPROXIMATE_CAPTION
 
 
+def test_any_build_of_the_embedded_map_is_labelled_approximate(tmp_path):
+    # a scenario's own build (other traffic options, other directory) is still the embedded map
+    from memphis_sumo.sumo.build import BuildConfig, build_network
+
+    build = build_network(
+        BuildConfig(out=tmp_path / "net", vehicles_per_hour=100.0), progress=False
+    )
+    out = tmp_path / "track"
+    track = load_track(rasterise(RasteriseConfig(net=build.net_file, m_per_px=1.0, out=out)))
+    assert track.approximate
+
+
 def test_network_mode_on_shipped_net_cached(tmp_path):
     out = tmp_path / "a10kw"
     config = RasteriseConfig(net=A10KW, circuit=None, mode="network", m_per_px=1.0, out=out)

@@ -64,7 +64,6 @@ def _stage(n: int, text: str) -> float:
 
 def run(args: argparse.Namespace) -> int:
     import json
-    import os
     import shutil
 
     import numpy as np
@@ -253,8 +252,5 @@ def run(args: argparse.Namespace) -> int:
             timings_s=timings,
         )
         (tmp / "report.md").write_text(text)
-        os.chmod(tmp, 0o755)  # a report is ordinary shared output, not private temp files
-        for path in tmp.rglob("*"):
-            os.chmod(path, 0o755 if path.is_dir() else 0o644)
     print(f"report: {out / 'report.md'}  (took {(time.perf_counter() - started) / 60:.1f} min)")
     return 0

@@ -408,7 +408,6 @@ def _build_into(
 ) -> None:
     from tqdm import tqdm
 
-    os.chmod(tmp, 0o755)  # mkdtemp makes it 0700; a build is an ordinary directory
     name = config.name
     net, trips, routes = f"{name}.net.xml", f"{name}.trips.xml", f"{name}.rou.xml"
     sumocfg = f"{name}.sumocfg"

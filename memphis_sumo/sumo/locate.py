@@ -17,7 +17,9 @@ INSTALL_HINT = "install it with `pip install eclipse-sumo libsumo traci sumolib`
 def sumo_home() -> Path:
     """The SUMO installation directory (holds bin/, tools/, data/)."""
     env = os.environ.get("SUMO_HOME")
-    if env:
+    # Importing libsumo sets SUMO_HOME to its data-only `sumo_data` wheel (no bin/, no tools/)
+    # when it was unset; that is not the user's choice, so it does not stop us using eclipse-sumo.
+    if env and Path(env).name != "sumo_data":
         home = Path(env)
         if not (home / "tools").is_dir():
             raise SumoNotFoundError(f"SUMO_HOME={env} has no tools/ directory; {INSTALL_HINT}")

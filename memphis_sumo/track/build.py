@@ -11,7 +11,6 @@ import hashlib
 import json
 import logging
 import math
-import os
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -108,8 +107,20 @@ def _net_file(config: RasteriseConfig) -> tuple[Path, bool]:
 
         return ensure_network().net_file, True
     net = Path(config.net)
-    embedded = net.resolve().parent == paths.DEFAULT_NETWORK_DIR.resolve()
-    return net, embedded
+    return net, _built_from_embedded_map(net)
+
+
+def _built_from_embedded_map(net_file: Path) -> bool:
+    """True when the net's build manifest says its input was the embedded OSM extract (any
+    traffic options), so every track made from it is labelled approximate."""
+    from memphis_sumo.sumo.build import file_sha256
+
+    manifest = net_file.parent / "build.json"
+    try:
+        input_sha = json.loads(manifest.read_text())["input"]["sha256"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return False
+    return paths.DEFAULT_OSM.is_file() and input_sha == file_sha256(paths.DEFAULT_OSM)
 
 
 def circuit_definition(config: RasteriseConfig) -> dict[str, Any] | None:
@@ -253,7 +264,6 @@ def rasterise(
             "seconds": round(time.perf_counter() - started, 3),
         }
         with atomic_directory(out) as tmp:
-            os.chmod(tmp, 0o755)  # mkdtemp makes it private; a track is shared data
             Image.fromarray(mask).save(tmp / MASK_FILE)  # 1-bit PNG
             (tmp / TRACK_FILE).write_text(json.dumps(doc, indent=1) + "\n")
             preview.save(tmp / PREVIEW_FILE)
