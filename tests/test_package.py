@@ -31,3 +31,20 @@ def test_help_lists_every_command(capsys: pytest.CaptureFixture[str]) -> None:
     text = capsys.readouterr().out
     for name in cli.COMMANDS:
         assert name.replace("_", "-") in text
+
+
+def test_sumo_home_set_by_libsumo_is_not_a_user_choice(tmp_path, monkeypatch) -> None:
+    # `import libsumo` sets SUMO_HOME to its data-only `sumo_data` wheel when it was unset.
+    from memphis_sumo.sumo import locate
+
+    (tmp_path / "sumo_data").mkdir()
+    monkeypatch.setenv("SUMO_HOME", str(tmp_path / "sumo_data"))
+    locate.sumo_home.cache_clear()
+    try:
+        assert locate.tool("randomTrips.py").is_file()
+        monkeypatch.setenv("SUMO_HOME", str(tmp_path))  # a user's SUMO_HOME is respected
+        locate.sumo_home.cache_clear()
+        with pytest.raises(locate.SumoNotFoundError, match="has no tools/ directory"):
+            locate.sumo_home()
+    finally:
+        locate.sumo_home.cache_clear()
