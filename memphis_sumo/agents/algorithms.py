@@ -1,0 +1,298 @@
+"""The DQN family as one config, one set of flags and one update function.
+
+Each algorithm is a choice of four flags (`ALGORITHMS`), not a copied variant:
+
+| algo           | target network | replay | double targets | priority factor |
+|----------------|----------------|--------|----------------|-----------------|
+| `dqn`          | yes            | yes    | no             | no              |
+| `double-dqn`   | yes            | yes    | yes            | no              |
+| `modified-dqn` | yes            | yes    | no             | yes             |
+| `vanilla-nn`   | no             | no     | no             | no              |
+| `priority`     | (no network: the rule alone, see `priority.py`)                   |
+
+`AgentConfig` holds every hyperparameter of the paper with the paper's value as default
+(`profile="paper"`); `TUNED` lists what the `tuned` profile changes, with the reason for each:
+
+| field                 | paper            | tuned                                         |
+|-----------------------|------------------|-----------------------------------------------|
+| input_transform       | identity         | log (log1p of the pixel distance, scaled)     |
+| epsilon               | 0.99 -> 0.001, x0.993 per episode | 1.0 -> 0.01 linearly over 20k steps |
+| target sync           | every 5 episodes | every 1000 env steps                          |
+| loss                  | MSE              | Huber, gradient norm clipped at 10            |
+| train_frequency       | every step       | every 4 env steps (batch 128)                 |
+| replay memory / start | 3000 / 500       | 50000 / 1000                                  |
+| priority_factor       | 5.0              | 1.0 (modified DQN only)                       |
+| learning rate (Adam)  | 1e-3             | 5e-4                                          |
+
+Unchanged: the 7-64-64-3 network, batch 128, gamma 0.97.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import Literal, NamedTuple
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from memphis_sumo.agents.buffer import Batch
+from memphis_sumo.agents.networks import NumpyActor, QNetwork
+from memphis_sumo.agents.priority import priority_bonus
+
+AlgoName = Literal["dqn", "double-dqn", "modified-dqn", "vanilla-nn", "priority"]
+ProfileName = Literal["paper", "tuned"]
+ALGO_NAMES: tuple[str, ...] = ("dqn", "double-dqn", "modified-dqn", "vanilla-nn", "priority")
+LEARNING_ALGOS: tuple[str, ...] = ("dqn", "double-dqn", "modified-dqn", "vanilla-nn")
+
+
+class UpdateFlags(NamedTuple):
+    """What distinguishes the algorithms of the family."""
+
+    target_network: bool  # bootstrap from a periodically synced copy (else the online net)
+    replay: bool  # learn from minibatches of the replay memory (else the latest transition)
+    double_q: bool  # online net picks the next action, target net evaluates it
+    priority: bool  # add the priority factor to Q-values when exploiting
+
+
+ALGORITHMS: dict[str, UpdateFlags] = {
+    "dqn": UpdateFlags(target_network=True, replay=True, double_q=False, priority=False),
+    "double-dqn": UpdateFlags(target_network=True, replay=True, double_q=True, priority=False),
+    "modified-dqn": UpdateFlags(target_network=True, replay=True, double_q=False, priority=True),
+    "vanilla-nn": UpdateFlags(target_network=False, replay=False, double_q=False, priority=False),
+    "priority": UpdateFlags(target_network=False, replay=False, double_q=False, priority=True),
+}
+
+
+@dataclass(frozen=True)
+class AgentConfig:
+    """Hyperparameters of one agent; defaults are the paper's (or, where it is silent, ours).
+
+    Where the paper gives no value (learning rate, decay rate, target sync period, priority
+    factor) the default is marked "ours" and chosen to match the paper's description.
+    """
+
+    algo: AlgoName = "dqn"
+    profile: ProfileName = "paper"
+    hidden_sizes: tuple[int, ...] = (64, 64)  # paper: 7 -> 64 -> 64 -> 3
+    input_transform: Literal["identity", "log"] = "identity"  # paper: readings as they are
+    buffer_capacity: int = 3000  # paper: replay memory 3000
+    learning_starts: int = 500  # paper: minimum replay size 500 before training
+    batch_size: int = 128  # paper: minibatch 128
+    gamma: float = 0.97  # paper: discount 0.97
+    learning_rate: float = 1e-3  # ours (Adam's usual default; the paper does not say)
+    loss: Literal["mse", "huber"] = "mse"  # paper: mean squared error
+    train_frequency: int = 1  # paper: train every step (env steps per update)
+    gradient_steps: int = 1  # updates per training step
+    max_grad_norm: float = 0.0  # gradient clipping; 0 = off (paper: none)
+    target_sync_interval: int = 5  # ours: copy online -> target every 5 ...
+    target_sync_unit: Literal["episode", "step"] = "episode"  # ... episodes
+    epsilon_start: float = 0.99  # paper: epsilon starts at 0.99
+    epsilon_end: float = 0.001  # paper: floor 0.001
+    epsilon_decay: float = 0.993  # ours: x0.993 per episode, reaching the floor near ep 1000
+    epsilon_decay_steps: int = 0  # if > 0: linear decay over this many env steps instead
+    priority_factor: float = 5.0  # ours: added to the rule's action's Q-value (modified DQN)
+    priority_margin: float = 0.1  # ours: relative left/right imbalance that counts as a side
+
+    @property
+    def flags(self) -> UpdateFlags:
+        return ALGORITHMS[self.algo]
+
+    def validate(self) -> None:
+        if self.algo not in ALGORITHMS:
+            raise ValueError(f"algo: expected one of {', '.join(ALGO_NAMES)}, got {self.algo!r}")
+        positive = ("buffer_capacity", "batch_size", "train_frequency", "gradient_steps")
+        for name in (*positive, "target_sync_interval"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name}: expected an integer >= 1, got {getattr(self, name)}")
+        if self.learning_starts < 0 or self.epsilon_decay_steps < 0:
+            raise ValueError("learning_starts and epsilon_decay_steps must be >= 0")
+        if not 0.0 <= self.gamma <= 1.0:
+            raise ValueError(f"gamma: expected a number in [0, 1], got {self.gamma}")
+        if self.learning_rate <= 0:
+            raise ValueError(f"learning_rate: expected > 0, got {self.learning_rate}")
+        if not 0.0 <= self.epsilon_end <= self.epsilon_start <= 1.0:
+            raise ValueError(
+                f"epsilon: expected 0 <= epsilon_end <= epsilon_start <= 1, got "
+                f"{self.epsilon_end} and {self.epsilon_start}"
+            )
+        if not 0.0 < self.epsilon_decay <= 1.0:
+            raise ValueError(
+                f"epsilon_decay: expected a number in (0, 1], got {self.epsilon_decay}"
+            )
+        if any(h < 1 for h in self.hidden_sizes):
+            raise ValueError(f"hidden_sizes: expected sizes >= 1, got {self.hidden_sizes}")
+
+
+# What `--profile tuned` changes, and why (each is a field of AgentConfig):
+TUNED: dict[str, object] = {
+    # log-scaled sensor readings (QNetwork.input_transform): side walls read ~0.01 of the
+    # 1000 px range, far too small a signal for the first layer to pick up quickly
+    "input_transform": "log",
+    # a linear schedule over env steps explores enough early and then exploits; the paper's
+    # per-episode decay needs ~1000 episodes to get greedy
+    "epsilon_start": 1.0,
+    "epsilon_end": 0.01,
+    "epsilon_decay_steps": 20_000,
+    # a step-based target sync keeps the bootstrap target fresh at a fixed rate, independent
+    # of how long episodes last (long episodes would otherwise freeze the target for minutes)
+    "target_sync_interval": 1000,
+    "target_sync_unit": "step",
+    # Huber loss + clipping: the -20 crash reward against Q ~ 5 / (1 - gamma) gives large TD
+    # errors early; Huber keeps those steps bounded
+    "loss": "huber",
+    "max_grad_norm": 10.0,
+    # one update of 128 every 4 env steps: updates cost ~1 ms on this CPU against ~0.1 ms for
+    # an env step, and each transition is still sampled ~32 times while in the replay memory
+    "train_frequency": 4,
+    # half the paper-profile rate: with 1e-3 the greedy lap rate peaked after ~50k steps and
+    # then oscillated (100% -> 0% -> 100% between evaluations)
+    "learning_rate": 5e-4,
+    # a larger replay memory keeps the rare corner transitions (4 right-angle turns in a
+    # ~1800-step lap) long enough to be learnt; 3000 holds less than two laps
+    "buffer_capacity": 50_000,
+    "learning_starts": 1000,
+    # a smaller priority factor: at 5 the rule overrides Q-value gaps that matter (it turns
+    # into a corridor as soon as the side rays see it open, clipping the inner corner); at 1
+    # it only breaks near-ties (measured: the same network laps 90% of 20 spawns with 1 vs
+    # 45% with 5)
+    "priority_factor": 1.0,
+}
+
+
+def make_config(algo: str, profile: str = "paper", **overrides: object) -> AgentConfig:
+    """The resolved config for `algo` under `profile`, with optional field overrides."""
+    if profile not in ("paper", "tuned"):
+        raise ValueError(f"profile: expected 'paper' or 'tuned', got {profile!r}")
+    values: dict[str, object] = {"algo": algo, "profile": profile}
+    if profile == "tuned":
+        values.update(TUNED)
+    values.update(overrides)
+    config = AgentConfig(**values)  # type: ignore[arg-type]
+    config.validate()
+    return config
+
+
+def epsilon_at(config: AgentConfig, episode: int, step: int) -> float:
+    """Exploration rate after `episode` finished episodes and `step` env steps."""
+    if config.epsilon_decay_steps > 0:
+        frac = min(1.0, step / config.epsilon_decay_steps)
+        return config.epsilon_start + frac * (config.epsilon_end - config.epsilon_start)
+    return max(config.epsilon_end, config.epsilon_start * config.epsilon_decay**episode)
+
+
+# -- the update ------------------------------------------------------------------------------
+
+
+def td_targets(
+    batch: Batch, online: nn.Module, target: nn.Module, gamma: float, double_q: bool
+) -> torch.Tensor:
+    """`r + gamma * (1 - terminated) * V(s')`: a crash ends the return, a time limit does not.
+
+    `V(s') = max_a Q_target(s', a)`, or with double targets `Q_target(s', argmax_a Q_online(s', a))`.
+    Without a target network, pass the online network as `target`.
+    """
+    with torch.no_grad():
+        next_q = target(batch.next_obs)
+        if double_q:
+            best = online(batch.next_obs).argmax(dim=1, keepdim=True)
+            next_value = next_q.gather(1, best).squeeze(1)
+        else:
+            next_value = next_q.max(dim=1).values
+        return batch.rewards + gamma * (1.0 - batch.terminated) * next_value
+
+
+def bootstrap_network(flags: UpdateFlags, online: nn.Module, target: nn.Module) -> nn.Module:
+    """The network that evaluates next states: the target network, or the online one."""
+    return target if flags.target_network else online
+
+
+def update(
+    online: nn.Module,
+    target: nn.Module,
+    optimizer: torch.optim.Optimizer,
+    batch: Batch,
+    *,
+    gamma: float,
+    double_q: bool,
+    loss: str = "mse",
+    max_grad_norm: float = 0.0,
+) -> torch.Tensor:
+    """One gradient step on the TD error of `batch`; returns the loss (a 0-d tensor)."""
+    targets = td_targets(batch, online, target, gamma, double_q)
+    q_taken = online(batch.obs).gather(1, batch.actions.unsqueeze(1)).squeeze(1)
+    if loss == "huber":
+        value = F.smooth_l1_loss(q_taken, targets)
+    else:
+        value = F.mse_loss(q_taken, targets)
+    optimizer.zero_grad(set_to_none=True)
+    value.backward()
+    if max_grad_norm > 0:
+        nn.utils.clip_grad_norm_(online.parameters(), max_grad_norm)
+    optimizer.step()
+    return value.detach()
+
+
+def make_optimizer(net: nn.Module, learning_rate: float) -> torch.optim.Optimizer:
+    """Adam; the fused CPU kernel is a single op per step (the MLP is tiny, overhead dominates)."""
+    try:
+        return torch.optim.Adam(net.parameters(), lr=learning_rate, fused=True)
+    except (RuntimeError, TypeError):  # pragma: no cover - torch builds without fused Adam
+        return torch.optim.Adam(net.parameters(), lr=learning_rate)
+
+
+# -- acting ----------------------------------------------------------------------------------
+
+
+def greedy_actions(
+    q_values: np.ndarray, obs: np.ndarray, config: AgentConfig | None = None
+) -> np.ndarray:
+    """argmax of the Q-values, plus the priority factor for the modified DQN."""
+    if config is not None and config.flags.priority:
+        if q_values.shape[1] != 3:
+            raise ValueError(
+                f"the priority factor needs the 3 steering actions, got {q_values.shape[1]}"
+            )
+        q_values = q_values + priority_bonus(obs, config.priority_factor, config.priority_margin)
+    return np.asarray(q_values.argmax(axis=1), dtype=np.int64)
+
+
+def select_actions(
+    q_values: np.ndarray,
+    obs: np.ndarray,
+    epsilon: float,
+    rng: np.random.Generator,
+    config: AgentConfig,
+) -> np.ndarray:
+    """Epsilon-greedy over `greedy_actions` (exploration ignores the priority factor)."""
+    actions = greedy_actions(q_values, obs, config)
+    explore = rng.random(actions.shape[0]) < epsilon
+    if explore.any():
+        actions[explore] = rng.integers(0, q_values.shape[1], size=int(explore.sum()))
+    return actions
+
+
+class GreedyPolicy:
+    """A trained Q-network acting greedily (with the priority factor where the algo has it)."""
+
+    def __init__(self, net: QNetwork, config: AgentConfig) -> None:
+        self.net = net.eval()
+        self.actor = NumpyActor(net)
+        self.config = config
+        self.obs_size = net.obs_size
+        self.name = config.algo
+
+    def q_values(self, obs: np.ndarray) -> np.ndarray:
+        return self.actor(np.asarray(obs, dtype=np.float32).reshape(-1, self.obs_size))
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        """Actions, shape `(N,)`, for observations of shape `(N, obs_size)`."""
+        obs = np.asarray(obs, dtype=np.float32).reshape(-1, self.obs_size)
+        return greedy_actions(self.q_values(obs), obs, self.config)
+
+
+def config_fields() -> tuple[str, ...]:
+    """Names of all AgentConfig fields (for help texts and validation)."""
+    return tuple(f.name for f in dataclasses.fields(AgentConfig))

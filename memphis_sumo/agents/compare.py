@@ -1,0 +1,356 @@
+"""Reproduce the paper's comparison: train every algorithm over seeds, evaluate, write a report.
+
+Each run trains for at most `minutes_per_run` of wall time (or `episodes`), on episodes cut at
+`max_episode_steps` (the short-episode setting that makes `--seeds 3` fit in an hour on two
+cores), then its `best.pt` is evaluated greedily on full-length episodes (the env's own limit,
+ending at a completed lap) from random spawns. The rule-based `priority` policy is evaluated
+the same way without training. Runs live in `<out>/runs/<algo>-<seed>/` and are reused
+(finished) or resumed (interrupted) when compare is run again; the report directory
+`<out>/report/` is written atomically at the end.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from memphis_sumo.agents.algorithms import LEARNING_ALGOS, make_config
+from memphis_sumo.agents.checkpoint import load_checkpoint, load_policy
+from memphis_sumo.agents.envs import env_factories
+from memphis_sumo.agents.evaluate import evaluate_policy, summarise
+from memphis_sumo.agents.priority import PriorityPolicy
+from memphis_sumo.agents.train import TrainConfig, load_history, train
+from memphis_sumo.atomic import atomic_directory, atomic_write_bytes
+from memphis_sumo.config import to_dict
+
+log = logging.getLogger(__name__)
+
+# paper's ordering of average reward: modified DQN 40 > DQN 25 > vanilla NN 23
+PAPER_ORDER = ("modified-dqn", "dqn", "vanilla-nn")
+
+
+@dataclass(frozen=True)
+class CompareConfig:
+    """The comparison's settings (defaults: the documented under-an-hour setting)."""
+
+    seeds: int = 3
+    algos: tuple[str, ...] = LEARNING_ALGOS
+    profile: str = "paper"
+    episodes: int = 1000  # per run, at most (the paper's 1000)
+    minutes_per_run: float = 4.0  # wall-time budget per run: 4 algos x 3 seeds x 4 min = 48 min
+    max_episode_steps: int = 600  # short training episodes (a lap is ~1800 steps)
+    eval_episodes: int = 10  # greedy, full-length episodes per trained model
+    eval_seed: int = 20_000
+    scenario: str | None = None
+    env_options: dict[str, Any] = field(default_factory=dict)
+
+    def validate(self) -> None:
+        if self.seeds < 1 or self.episodes < 1 or self.eval_episodes < 1:
+            raise ValueError("seeds, episodes and eval_episodes must be >= 1")
+        if self.minutes_per_run <= 0 or self.max_episode_steps < 1:
+            raise ValueError("minutes_per_run must be > 0 and max_episode_steps >= 1")
+
+
+def estimated_minutes(config: CompareConfig) -> float:
+    """Upper bound on wall time: every run uses its whole budget, plus ~0.3 min of evaluation."""
+    runs = len(config.algos) * config.seeds
+    return runs * (config.minutes_per_run + 0.3) + 0.5
+
+
+def _run_finished(run_dir: Path, config: CompareConfig) -> bool:
+    last = run_dir / "last.pt"
+    if not last.exists():
+        return False
+    training = load_checkpoint(last).get("training", {})
+    return (
+        int(training.get("episode", 0)) >= config.episodes
+        or float(training.get("elapsed_s", 0.0)) >= config.minutes_per_run * 60.0 - 1.0
+    )
+
+
+def run_compare(
+    config: CompareConfig,
+    out_dir: Path,
+    progress_bar: bool = True,
+    say: Callable[[str], None] = print,
+) -> Path:
+    """Train, evaluate and report; returns the report directory."""
+    config.validate()
+    out_dir = Path(out_dir)
+    scenario = None if config.scenario is None else Path(config.scenario)
+    train_env, train_vec = env_factories(
+        scenario, random_spawn=True, max_steps=config.max_episode_steps, **config.env_options
+    )
+    eval_env_factory, _ = env_factories(scenario, random_spawn=True, **config.env_options)
+    eval_env = eval_env_factory()
+
+    runs: list[dict[str, Any]] = []
+    for algo in config.algos:
+        for seed in range(config.seeds):
+            run_dir = out_dir / "runs" / f"{algo}-{seed}"
+            tc = TrainConfig(
+                agent=make_config(algo, config.profile),
+                seed=seed,
+                episodes=config.episodes,
+                max_minutes=config.minutes_per_run,
+                scenario=config.scenario,
+                env_options={"random_spawn": True, "max_steps": config.max_episode_steps},
+            )
+            if _run_finished(run_dir, config):
+                say(f"[compare] {algo} seed {seed}: finished earlier, reusing {run_dir}")
+            else:
+                resume = (run_dir / "last.pt").exists()
+                say(
+                    f"[compare] {algo} seed {seed}: {'resuming' if resume else 'training'} "
+                    f"(<= {config.minutes_per_run:g} min)"
+                )
+                train(
+                    tc,
+                    run_dir,
+                    train_env,
+                    train_vec,
+                    resume=resume,
+                    progress_bar=progress_bar,
+                    make_eval_env=eval_env_factory,
+                )
+            history = load_history(run_dir / "last.pt")
+            policy = load_policy(run_dir / "best.pt")
+            summary = summarise(
+                evaluate_policy(policy, eval_env, config.eval_episodes, config.eval_seed)
+            )
+            atomic_write_bytes(run_dir / "eval.json", json.dumps(summary, indent=2).encode())
+            say(
+                f"[compare] {algo} seed {seed}: {len(history)} episodes, eval lap rate "
+                f"{summary['lap_completion_rate']:.0%}, mean reward {summary['mean_reward']:.0f}"
+            )
+            runs.append(
+                {"algo": algo, "seed": seed, "dir": run_dir, "history": history, "eval": summary}
+            )
+
+    say("[compare] evaluating the rule-based priority policy")
+    rule = PriorityPolicy(
+        int(eval_env.observation_space.shape[0]), make_config("priority").priority_margin
+    )
+    rule_summary = summarise(
+        evaluate_policy(rule, eval_env, config.eval_episodes * config.seeds, config.eval_seed)
+    )
+    rows = [_aggregate(algo, [r for r in runs if r["algo"] == algo]) for algo in config.algos]
+    rows.append(_rule_row(rule_summary))
+    report_dir = out_dir / "report"
+    say(f"[compare] writing the report to {report_dir}")
+    with atomic_directory(report_dir) as tmp:
+        _write_report(tmp, config, rows, runs, rule_summary, eval_env_factory, say)
+    eval_env.close()
+    return report_dir
+
+
+def _first_lap_minutes(history: list[dict[str, Any]]) -> float | None:
+    for row in history:
+        if row["lap_completed"]:
+            return float(row["elapsed_s"]) / 60.0
+    return None
+
+
+def _aggregate(algo: str, runs: list[dict[str, Any]]) -> dict[str, Any]:
+    episodes = [e for r in runs for e in r["eval"]["per_episode"]]
+    rewards = np.array([e["reward"] for e in episodes])
+    first_laps = [_first_lap_minutes(r["history"]) for r in runs]
+    return {
+        "algo": algo,
+        "seeds": len(runs),
+        "mean_train_reward": float(
+            np.mean([np.mean([h["reward"] for h in r["history"]]) for r in runs])
+        ),
+        "train_episodes": float(np.mean([len(r["history"]) for r in runs])),
+        "eval_mean_reward": float(rewards.mean()),
+        "eval_std_reward": float(rewards.std()),
+        "lap_completion_rate": float(np.mean([e["lap_completed"] for e in episodes])),
+        "mean_progress": float(np.mean([e["progress"] for e in episodes])),
+        "train_minutes": float(np.mean([r["history"][-1]["elapsed_s"] for r in runs])) / 60.0,
+        "first_lap_minutes": [None if m is None else round(m, 2) for m in first_laps],
+        "per_seed_lap_rate": [r["eval"]["lap_completion_rate"] for r in runs],
+    }
+
+
+def _rule_row(summary: dict[str, Any]) -> dict[str, Any]:
+    return {
+        "algo": "priority",
+        "seeds": 0,
+        "mean_train_reward": math.nan,
+        "train_episodes": 0.0,
+        "eval_mean_reward": summary["mean_reward"],
+        "eval_std_reward": summary["std_reward"],
+        "lap_completion_rate": summary["lap_completion_rate"],
+        "mean_progress": summary["mean_progress"],
+        "train_minutes": None,
+        "first_lap_minutes": [],
+        "per_seed_lap_rate": [],
+    }
+
+
+def _ordering_note(rows: list[dict[str, Any]]) -> str:
+    by_algo = {r["algo"]: r for r in rows}
+    present = [a for a in PAPER_ORDER if a in by_algo]
+    ours = sorted(present, key=lambda a: -by_algo[a]["eval_mean_reward"])
+    ours_text = " > ".join(f"{a} ({by_algo[a]['eval_mean_reward']:.0f})" for a in ours)
+    paper_text = "modified-dqn (40) > dqn (25) > vanilla-nn (23)"
+    if ours == present:
+        return f"Ordering by greedy evaluation reward matches the paper's: {ours_text}; paper: {paper_text}."
+    return (
+        f"Ordering by greedy evaluation reward: {ours_text}; the paper's: {paper_text}. "
+        "It differs: see the notes below for the likely reasons."
+    )
+
+
+def _write_report(
+    tmp: Path,
+    config: CompareConfig,
+    rows: list[dict[str, Any]],
+    runs: list[dict[str, Any]],
+    rule_summary: dict[str, Any],
+    eval_env_factory: Callable,
+    say: Callable[[str], None],
+) -> None:
+    from memphis_sumo.report.plots import reward_curves, trajectory_plot
+    from memphis_sumo.report.video import record_gif
+
+    curves = {
+        algo: [[h["reward"] for h in r["history"]] for r in runs if r["algo"] == algo]
+        for algo in config.algos
+    }
+    reward_curves(curves, tmp / "reward_curves.png")
+
+    # the best agent: highest greedy lap rate, then reward; the rule competes too
+    candidates = [
+        (
+            r["eval"]["lap_completion_rate"],
+            r["eval"]["mean_reward"],
+            f"{r['algo']} seed {r['seed']}",
+            r["dir"] / "best.pt",
+        )
+        for r in runs
+    ]
+    candidates.append(
+        (rule_summary["lap_completion_rate"], rule_summary["mean_reward"], "priority rule", None)
+    )
+    lap_rate, _, best_name, best_path = max(candidates, key=lambda c: (c[0], c[1]))
+    best_policy = load_policy(best_path) if best_path is not None else PriorityPolicy()
+    say(f"[compare] best agent: {best_name} (eval lap rate {lap_rate:.0%}); recording its lap")
+    # one episode from the circuit's start pose, drawn as a trajectory and as a GIF
+    gif_factory, _ = env_factories(
+        None if config.scenario is None else Path(config.scenario),
+        render_mode="rgb_array",
+        random_spawn=False,
+        render_size_px=400,
+        **config.env_options,
+    )
+    gif_env = gif_factory()
+    episode = record_gif(
+        best_policy, gif_env, tmp / "lap.gif", seed=config.eval_seed, frame_every=15
+    )
+    track = gif_env.unwrapped.track
+    t = track.transform
+    outcome = (
+        "completed the lap"
+        if episode.lap_completed
+        else (
+            f"did not complete the lap (progress {episode.progress:.0%}, {'crash' if episode.crashed else 'time limit'})"
+        )
+    )
+    trajectory_plot(
+        track.mask,
+        (t.x_min_m, t.x_max_m, t.y_min_m, t.y_max_m),
+        np.asarray(episode.trajectory_m),
+        tmp / "trajectory.png",
+        title=f"{best_name}: one greedy episode from the circuit start ({outcome})",
+        centreline_m=None if track.circuit is None else track.circuit.centreline_m,
+        caption="approximate, hand-digitised University of Memphis map"
+        if track.approximate
+        else None,
+    )
+    gif_env.close()
+
+    results = {
+        "config": to_dict(config),
+        "rows": rows,
+        "rule": {k: v for k, v in rule_summary.items() if k != "per_episode"},
+        "runs": [
+            {
+                "algo": r["algo"],
+                "seed": r["seed"],
+                "dir": str(r["dir"]),
+                "train_episodes": len(r["history"]),
+                "eval": {k: v for k, v in r["eval"].items() if k != "per_episode"},
+            }
+            for r in runs
+        ],
+        "best_agent": {
+            "name": best_name,
+            "lap_completed": episode.lap_completed,
+            "progress": episode.progress,
+        },
+    }
+    atomic_write_bytes(tmp / "results.json", json.dumps(results, indent=2).encode())
+    (tmp / "report.md").write_text(_markdown(config, rows, best_name, episode, outcome))
+
+
+def _markdown(config: CompareConfig, rows, best_name: str, episode, outcome: str) -> str:
+    from memphis_sumo.report.table import comparison_table
+
+    first_laps = "\n".join(
+        f"- {r['algo']}: "
+        + ", ".join("none" if m is None else f"{m:.1f} min" for m in r["first_lap_minutes"])
+        for r in rows
+        if r["first_lap_minutes"]
+    )
+    lap_rates = "\n".join(
+        f"- {r['algo']}: " + ", ".join(f"{x:.0%}" for x in r["per_seed_lap_rate"])
+        for r in rows
+        if r["per_seed_lap_rate"]
+    )
+    return f"""# DQN family on the campus loop: comparison with the paper
+
+Setting: profile `{config.profile}`, {config.seeds} seed(s) per algorithm, each run at most
+{config.minutes_per_run:g} min of wall time or {config.episodes} episodes, training episodes cut
+at {config.max_episode_steps} steps (short-episode setting); each run's `best.pt` evaluated
+greedily on {config.eval_episodes} full-length episodes from random spawns (an episode ends at a
+crash, a completed lap, or the env's time limit). The rule-based `priority` policy is evaluated on
+{config.eval_episodes * config.seeds} episodes without training.
+
+{comparison_table(rows)}
+
+"paper:" columns are the numbers reported in the paper (its own hand-drawn track, a GPU, hours
+of training); they are labelled as the paper's and are not on our reward scale: our reward is
++5 per step on a ~1800-step lap, so a lap is worth ~9000, and our training time is a fixed
+wall-time budget on a 2-core CPU. "avg reward / episode (training)" is the mean over all
+training episodes (including exploration), as the paper reports it; the greedy evaluation
+columns measure the learnt policy.
+
+{_ordering_note(rows)}
+
+Time to the first completed lap during training, per seed:
+{first_laps or "- (no training laps)"}
+
+Greedy lap completion per seed:
+{lap_rates or "- (none)"}
+
+Best agent: {best_name}; from the circuit's start pose it {outcome}
+(`trajectory.png`, `lap.gif`). Reward curves: `reward_curves.png`. All figures: `results.json`.
+
+Notes on differences from the paper: the track here is a real street circuit rasterised from
+SUMO (right-angle junctions, ~6.5 m streets) rather than a hand-drawn course; training is
+limited to minutes, not hours, so algorithms that learn slowly (vanilla NN without replay, and
+the paper-profile epsilon that decays per episode) are measured early in their learning, and
+one seed's result varies a lot (the greedy lap rate of a DQN oscillates between evaluations);
+the modified DQN's priority factor acts from its first greedy step, but at this track's
+right-angle corners the rule steers into the side opening as soon as the side rays see it and
+clips the inner corner, so with the paper's factor it can hurt as well as help (the tuned
+profile lowers it from 5 to 1).
+"""

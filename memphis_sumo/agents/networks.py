@@ -1,0 +1,96 @@
+"""The paper's Q-network: a small ReLU MLP from sensor readings to one Q-value per action."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+import torch
+from torch import nn
+
+INPUT_TRANSFORMS = ("identity", "log")
+LOG_SCALE = 1000.0  # readings are distance / 1000 px: log1p(1000 x) is log1p(distance_px)
+
+
+class QNetwork(nn.Module):
+    """MLP `obs_size -> hidden... -> n_actions` with ReLU; the paper's is 7 -> 64 -> 64 -> 3.
+
+    With the defaults the three linear layers hold 512, 4160 and 195 parameters (weights plus
+    biases), as in the paper's model summary.
+
+    `input_transform="log"` (no parameters) feeds `log1p(1000 x) / log1p(1000)` instead of the
+    readings `x` (distance / 1000 px): near walls read ~0.01 and far ones ~0.7, and the log
+    spreads the near range the car must react to over [0, 1].
+    """
+
+    def __init__(
+        self,
+        obs_size: int = 7,
+        n_actions: int = 3,
+        hidden_sizes: Sequence[int] = (64, 64),
+        input_transform: str = "identity",
+    ) -> None:
+        super().__init__()
+        if obs_size < 1 or n_actions < 1 or any(h < 1 for h in hidden_sizes):
+            raise ValueError(
+                f"QNetwork sizes must be >= 1, got obs_size={obs_size}, "
+                f"n_actions={n_actions}, hidden_sizes={tuple(hidden_sizes)}"
+            )
+        if input_transform not in INPUT_TRANSFORMS:
+            raise ValueError(
+                f"input_transform: expected one of {INPUT_TRANSFORMS}, got {input_transform!r}"
+            )
+        self.input_transform = input_transform
+        self.obs_size = int(obs_size)
+        self.n_actions = int(n_actions)
+        self.hidden_sizes = tuple(int(h) for h in hidden_sizes)
+        layers: list[nn.Module] = []
+        width = self.obs_size
+        for hidden in self.hidden_sizes:
+            layers += [nn.Linear(width, hidden), nn.ReLU()]
+            width = hidden
+        layers.append(nn.Linear(width, self.n_actions))
+        self.layers = nn.Sequential(*layers)
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        """Q-values, shape `(batch, n_actions)`, for observations of shape `(batch, obs_size)`."""
+        if self.input_transform == "log":
+            obs = torch.log1p(obs * LOG_SCALE) * (1.0 / math.log1p(LOG_SCALE))
+        return self.layers(obs)
+
+
+def layer_parameter_counts(net: nn.Module) -> list[int]:
+    """Parameters (weights + biases) of each linear layer, in order, e.g. [512, 4160, 195]."""
+    return [
+        sum(p.numel() for p in module.parameters())
+        for module in net.modules()
+        if isinstance(module, nn.Linear)
+    ]
+
+
+class NumpyActor:
+    """Q-values of a QNetwork computed in numpy from zero-copy views of its weights.
+
+    For acting one observation at a time, torch's per-call overhead (~100 us) dwarfs the
+    arithmetic; numpy does the same 7x64x64x3 forward pass in a few microseconds. The views
+    share memory with the parameters, so in-place optimizer steps and `load_state_dict` are
+    seen immediately (tests check it matches `QNetwork.forward`).
+    """
+
+    def __init__(self, net: QNetwork) -> None:
+        linears = [m for m in net.layers if isinstance(m, nn.Linear)]
+        self.weights = [m.weight.detach().numpy() for m in linears]  # (out, in) views
+        self.biases = [m.bias.detach().numpy() for m in linears]
+        self.log_inputs = net.input_transform == "log"
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        x = np.asarray(obs, dtype=np.float32)
+        if self.log_inputs:
+            x = np.log1p(x * np.float32(LOG_SCALE)) * np.float32(1.0 / math.log1p(LOG_SCALE))
+        last = len(self.weights) - 1
+        for i, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
+            x = x @ w.T + b
+            if i < last:
+                np.maximum(x, 0.0, out=x)
+        return x

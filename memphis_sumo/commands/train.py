@@ -1,0 +1,145 @@
+"""`memphis-sumo train`: train one algorithm of the DQN family on the track (or a scenario)."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+ALGOS = ("dqn", "double-dqn", "modified-dqn", "vanilla-nn", "priority")
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser(
+        "train",
+        help="train a DQN-family agent on the campus track",
+        description=(
+            "Train one algorithm on MemphisTrack-v0 (random spawns on the circuit) or on the env "
+            "a scenario file names. Writes config.json, episodes.csv, TensorBoard logs (tb/), "
+            "last.pt after every episode (atomic; what --resume continues from) and best.pt "
+            "(best periodic greedy evaluation) into the run directory."
+        ),
+    )
+    p.add_argument(
+        "--algo",
+        required=True,
+        choices=ALGOS,
+        help="dqn (the paper's DQN), double-dqn, modified-dqn (the paper's priority-based action "
+        "selection on top of DQN), vanilla-nn (online, no replay, no target network), priority "
+        "(the rule alone: no learning, episodes are only logged)",
+    )
+    p.add_argument(
+        "--profile",
+        choices=("paper", "tuned"),
+        default="paper",
+        help="hyperparameters: 'paper' (the paper's values, default) or 'tuned' (faster "
+        "learning on a CPU; see memphis_sumo.agents.algorithms.TUNED)",
+    )
+    p.add_argument(
+        "--scenario",
+        type=Path,
+        default=None,
+        help="scenario TOML file naming the env (default: the empty campus loop track env)",
+    )
+    p.add_argument(
+        "--episodes",
+        type=int,
+        default=None,
+        help="training episodes (default: 1000, the paper's; unlimited when --max-minutes is "
+        "given)",
+    )
+    p.add_argument(
+        "--max-minutes",
+        type=float,
+        default=None,
+        help="stop after this much wall time, evaluations included (default: no limit)",
+    )
+    p.add_argument("--seed", type=int, default=0, help="run seed: envs, torch, numpy (default: 0)")
+    p.add_argument(
+        "--out", type=Path, default=None, help="run directory (default: runs/<algo>-<seed>/)"
+    )
+    p.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue the run in --out from its last.pt (only episodes in flight are lost)",
+    )
+    p.add_argument(
+        "--num-envs",
+        type=int,
+        default=1,
+        help="cars simulated in parallel by the batched env (default: 1)",
+    )
+    p.add_argument(
+        "--max-episode-steps",
+        type=int,
+        default=None,
+        help="track env time limit in steps (default: the env's, 3000; a lap is ~1800)",
+    )
+    p.add_argument(
+        "--eval-every",
+        type=int,
+        default=15_000,
+        help="greedy evaluation for best.pt every N env steps, and at the end (default: 15000)",
+    )
+    p.add_argument(
+        "--eval-episodes",
+        type=int,
+        default=20,
+        help="episodes per periodic evaluation (default: 20)",
+    )
+    p.add_argument("--threads", type=int, default=1, help="torch CPU threads (default: 1)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from memphis_sumo.agents.algorithms import make_config
+    from memphis_sumo.agents.envs import env_factories
+    from memphis_sumo.agents.train import TrainConfig, train
+    from memphis_sumo.errors import UserError
+
+    if args.episodes is None:
+        args.episodes = 1000 if args.max_minutes is None else 10**9
+    for name in ("episodes", "num_envs", "eval_every", "threads"):
+        if getattr(args, name) < 1:
+            raise UserError(
+                f"--{name.replace('_', '-')}: expected an integer >= 1, got {getattr(args, name)}"
+            )
+    if args.max_minutes is not None and args.max_minutes <= 0:
+        raise UserError(f"--max-minutes: expected a positive number, got {args.max_minutes}")
+    if args.eval_episodes < 0:
+        raise UserError(f"--eval-episodes: expected an integer >= 0, got {args.eval_episodes}")
+    out = args.out if args.out is not None else Path("runs") / f"{args.algo}-{args.seed}"
+    overrides: dict = {"random_spawn": True}
+    if args.max_episode_steps is not None:
+        overrides["max_steps"] = args.max_episode_steps
+    make_env, make_vec = env_factories(args.scenario, **overrides)
+    make_eval_env, _ = env_factories(args.scenario, random_spawn=True)  # the env's own limit
+    config = TrainConfig(
+        agent=make_config(args.algo, args.profile),
+        seed=args.seed,
+        episodes=args.episodes,
+        max_minutes=args.max_minutes,
+        num_envs=args.num_envs,
+        eval_every_steps=args.eval_every,
+        eval_episodes=args.eval_episodes,
+        scenario=None if args.scenario is None else str(args.scenario),
+        env_options=overrides,
+        torch_threads=args.threads,
+    )
+    result = train(
+        config,
+        out,
+        make_env,
+        make_vec,
+        resume=args.resume,
+        progress_bar=not args.no_progress,
+        make_eval_env=make_eval_env,
+    )
+    laps = sum(row["lap_completed"] for row in result.history)
+    print(
+        f"trained {args.algo} ({args.profile}) for {result.episodes} episodes, "
+        f"{result.global_step} steps in {result.elapsed_s / 60:.1f} min; {laps} training laps; "
+        f"best eval score {result.best_score:.3f}"
+    )
+    print(f"run directory: {out}  (model: {out / 'best.pt'})")
+    return 0

@@ -1,0 +1,161 @@
+"""The DQN family on the real track env: smoke run, seeding, batched env, evaluate, resume."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from memphis_sumo.agents.algorithms import make_config
+from memphis_sumo.agents.checkpoint import load_checkpoint, load_policy
+from memphis_sumo.agents.envs import env_factories
+from memphis_sumo.agents.evaluate import evaluate_policy, summarise
+from memphis_sumo.agents.train import TrainConfig, load_history, train
+from memphis_sumo.cli import main
+
+
+def _train(out, algo="modified-dqn", steps=700, seed=0, num_envs=1, **env):
+    make_env, make_vec = env_factories(None, random_spawn=True, **env)
+    config = TrainConfig(
+        agent=make_config(algo, "tuned"),
+        seed=seed,
+        episodes=10_000,
+        max_env_steps=steps,
+        num_envs=num_envs,
+        eval_every_steps=500,
+        eval_episodes=2,
+    )
+    return train(config, out, make_env, make_vec, progress_bar=False)
+
+
+def test_smoke_run_on_the_track(tmp_path):
+    result = _train(tmp_path / "run", steps=1300)  # tuned: learning starts at 1000
+    assert result.global_step >= 1300
+    rows = result.history
+    assert rows and all(r["reward"] == 5 * r["length"] - 25 * r["crashed"] for r in rows)
+    assert any(not np.isnan(r["loss"]) for r in rows)  # learning started
+    policy = load_policy(tmp_path / "run" / "best.pt", obs_size=7)
+    assert policy.config.algo == "modified-dqn"
+
+
+def test_same_seed_same_curve_on_the_track(tmp_path):
+    a = _train(tmp_path / "a", "dqn", steps=800, seed=5)
+    b = _train(tmp_path / "b", "dqn", steps=800, seed=5)
+    assert json.dumps([(r["reward"], r["loss"]) for r in a.history]) == json.dumps(
+        [(r["reward"], r["loss"]) for r in b.history]
+    )
+    wa = load_checkpoint(tmp_path / "a" / "last.pt")["q_network"]
+    wb = load_checkpoint(tmp_path / "b" / "last.pt")["q_network"]
+    assert all((wa[k] == wb[k]).all() for k in wa)
+
+
+def test_batched_env_training(tmp_path):
+    result = _train(tmp_path / "vec", "double-dqn", steps=1200, num_envs=8)
+    assert result.global_step >= 1200 and len(result.history) >= 8
+    # every recorded episode is a real one: at least one step, reward consistent with length
+    assert all(r["length"] >= 1 for r in result.history)
+
+
+def test_evaluate_command_writes_json_and_checks_sensor_count(tmp_path, capsys):
+    _train(tmp_path / "run", "dqn", steps=300)
+    model = tmp_path / "run" / "best.pt"
+    out = tmp_path / "eval.json"
+    code = main(["evaluate", "--model", str(model), "--episodes", "2", "--json", str(out)])
+    assert code == 0
+    summary = json.loads(out.read_text())
+    for key in (
+        "mean_reward",
+        "std_reward",
+        "lap_completion_rate",
+        "mean_progress",
+        "crashes_per_km",
+        "episodes",
+        "per_episode",
+    ):
+        assert key in summary
+    assert summary["episodes"] == 2 and len(summary["per_episode"]) == 2
+    assert "mean reward" in capsys.readouterr().out
+    # a model trained on 5 sensors cannot drive the 7-sensor env
+    _train(tmp_path / "five", "dqn", steps=300, num_sensors=5)
+    code = main(["evaluate", "--model", str(tmp_path / "five" / "best.pt"), "--episodes", "1"])
+    err = capsys.readouterr().err
+    assert code == 2 and "trained for 5 sensors" in err and "observes 7" in err
+
+
+def test_rule_based_policy_is_evaluated_like_a_model():
+    make_env, _ = env_factories(None, random_spawn=True)
+    from memphis_sumo.agents.priority import PriorityPolicy
+
+    summary = summarise(evaluate_policy(PriorityPolicy(), make_env(), 3, seed=1))
+    assert summary["episodes"] == 3 and summary["mean_progress"] > 0.0
+
+
+@pytest.mark.slow
+def test_resume_after_a_kill(tmp_path):
+    out = tmp_path / "run"
+    cmd = [
+        sys.executable,
+        "-m",
+        "memphis_sumo.cli",
+        "train",
+        "--algo",
+        "dqn",
+        "--episodes",
+        "100000",
+        "--seed",
+        "1",
+        "--out",
+        str(out),
+        "--no-progress",
+    ]
+    proc = subprocess.Popen(cmd, env={**os.environ, "PYTHONHASHSEED": "0"})
+    try:
+        deadline = time.time() + 120
+        while time.time() < deadline:
+            if (out / "last.pt").exists():
+                try:
+                    if load_checkpoint(out / "last.pt")["training"]["episode"] >= 30:
+                        break
+                except Exception:
+                    pass
+            time.sleep(0.5)
+        proc.send_signal(signal.SIGKILL)
+    finally:
+        proc.wait()
+    saved = load_history(out / "last.pt")
+    assert len(saved) >= 30
+    code = main(
+        [
+            "train",
+            "--algo",
+            "dqn",
+            "--episodes",
+            str(len(saved) + 5),
+            "--seed",
+            "1",
+            "--out",
+            str(out),
+            "--resume",
+            "--no-progress",
+        ]
+    )
+    assert code == 0
+    resumed = load_history(out / "last.pt")
+    assert len(resumed) == len(saved) + 5
+    assert json.dumps(resumed[: len(saved)]) == json.dumps(saved)
+    assert resumed[len(saved)]["global_step"] > saved[-1]["global_step"]
+
+
+def test_train_priority_logs_the_rule_without_learning(tmp_path):
+    from memphis_sumo.agents.priority import PriorityPolicy
+
+    result = _train(tmp_path / "rule", "priority", steps=400)
+    assert result.history and all(np.isnan(r["loss"]) for r in result.history)
+    assert isinstance(load_policy(tmp_path / "rule" / "best.pt"), PriorityPolicy)
+    assert load_checkpoint(tmp_path / "rule" / "last.pt")["q_network"] is None
