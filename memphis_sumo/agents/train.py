@@ -282,24 +282,18 @@ def train(
         crashed = terminated & _info_array(infos, "collision", n, 1.0).astype(bool)
         cut = truncated | (terminated & ~crashed)
         if n_valid and cfg.algo != "priority":
+            transitions = (
+                obs[valid],
+                actions[valid],
+                rewards[valid],
+                next_obs[valid],
+                crashed[valid],
+                cut[valid],
+            )
             if flags.replay:
-                buffer.add(
-                    obs[valid],
-                    actions[valid],
-                    rewards[valid],
-                    next_obs[valid],
-                    crashed[valid],
-                    cut[valid],
-                )
+                buffer.add(*transitions)
             else:  # vanilla NN: learn online from this step's transitions
-                online_batch = batch_from_arrays(
-                    obs[valid],
-                    actions[valid],
-                    rewards[valid],
-                    next_obs[valid],
-                    crashed[valid],
-                    cut[valid],
-                )
+                online_batch = batch_from_arrays(*transitions)
                 last_loss = update(
                     q_net,
                     q_net,
