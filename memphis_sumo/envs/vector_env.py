@@ -1,6 +1,6 @@
 """`MemphisTrackVectorEnv`: N cars of MemphisTrack-v0 in one process, one kernel call per step.
 
-`gymnasium.make_vec("MemphisTrack-v0", num_envs=N, vectorization_mode="vector_entrypoint")`
+`gymnasium.make_vec("MemphisTrack-v0", num_envs=N, vectorization_mode="vector_entry_point")`
 builds it. The cars share one track and never see each other. Autoreset follows gymnasium's
 default NEXT_STEP mode: after a car's episode ends (terminated or truncated), its next `step`
 ignores its action, respawns it and runs the paper's do-nothing step, and returns the new first
