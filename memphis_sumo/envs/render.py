@@ -43,6 +43,27 @@ class RenderState:
     text: str = ""
 
 
+def car_render_state(
+    world, i: int, ray_lengths_px: np.ndarray, trail_px: np.ndarray, obstacles: np.ndarray
+) -> RenderState:
+    """Snapshot of car `i` of a `sim.world.CarWorld` for a frame (copies: later steps leave it)."""
+    from memphis_sumo.sim import batch
+
+    s = world.state[i]
+    p = world.kernel_params
+    return RenderState(
+        pose_px=(float(s[batch.X]), float(s[batch.Y]), float(s[batch.H])),
+        half_length_px=float(p[batch.P_HALF_LENGTH_PX]),
+        half_width_px=float(p[batch.P_HALF_WIDTH_PX]),
+        sensor_offset_px=float(p[batch.P_SENSOR_OFFSET_PX]),
+        ray_angles_rad=world.angles.copy(),
+        ray_lengths_px=ray_lengths_px,
+        trail_px=np.asarray(trail_px, dtype=np.float64).reshape(-1, 2),
+        obstacles=np.asarray(obstacles, dtype=np.float64).reshape(-1, 5).copy(),
+        collided=int(world.istate[i, batch.CTYPE]) != batch.COLLISION_NONE,
+    )
+
+
 def rect_corners(cx: float, cy: float, h: float, hl: float, hw: float) -> list[tuple[float, float]]:
     """Corners of an oriented rectangle in pixel space (heading CCW in the world)."""
     ux, uy = math.cos(h), -math.sin(h)
@@ -160,3 +181,14 @@ class TrackRenderer:
 
             pygame.display.quit()
             self._screen = None
+
+
+def renderer_for(world, config) -> TrackRenderer:
+    """The renderer an env's `render()` uses: its world's mask and centreline, its config's view."""
+    return TrackRenderer(
+        world.mask,
+        view=config.render_view,
+        size_px=config.render_size_px,
+        centreline_px=world.centre_px,
+        fps=config.render_fps,
+    )

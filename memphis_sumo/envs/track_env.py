@@ -235,15 +235,9 @@ class MemphisTrackEnv(gymnasium.Env):
             gymnasium.logger.warn("render() called without a render_mode")
             return None
         if self._renderer is None:
-            from memphis_sumo.envs.render import TrackRenderer
+            from memphis_sumo.envs.render import renderer_for
 
-            self._renderer = TrackRenderer(
-                self.track.mask,
-                view=self.config.render_view,
-                size_px=self.config.render_size_px,
-                centreline_px=self.world.centre_px,
-                fps=self.config.render_fps,
-            )
+            self._renderer = renderer_for(self.world, self.config)
         frame = self._renderer.frame(self.render_state())
         if self.render_mode == "human":
             self._renderer.show(frame, caption=self._caption())
@@ -321,20 +315,10 @@ class MemphisTrackEnv(gymnasium.Env):
 
     def render_state(self):
         """What the renderer draws (read-only snapshot of the car, rays, trail, obstacles)."""
-        from memphis_sumo.envs.render import RenderState
+        from memphis_sumo.envs.render import car_render_state
 
-        x, y, h = self.pose_px()
-        p = self.world.kernel_params
-        return RenderState(
-            pose_px=(x, y, h),
-            half_length_px=float(p[batch.P_HALF_LENGTH_PX]),
-            half_width_px=float(p[batch.P_HALF_WIDTH_PX]),
-            sensor_offset_px=float(p[batch.P_SENSOR_OFFSET_PX]),
-            ray_angles_rad=self.world.angles.copy(),
-            ray_lengths_px=self.world.distances_px()[0],
-            trail_px=np.asarray(self.trail_px, dtype=np.float64).reshape(-1, 2),
-            obstacles=np.asarray(self._obstacles(), dtype=np.float64).reshape(-1, 5).copy(),
-            collided=self._collision_code() != batch.COLLISION_NONE,
+        return car_render_state(
+            self.world, 0, self.world.distances_px()[0], self.trail_px, self._obstacles()
         )
 
     def _caption(self) -> str:

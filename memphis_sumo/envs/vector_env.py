@@ -124,35 +124,18 @@ class MemphisTrackVectorEnv(VectorEnv):
         if self.render_mode is None:
             gymnasium.logger.warn("render() called without a render_mode")
             return None
-        from memphis_sumo.envs.render import RenderState, TrackRenderer
+        from memphis_sumo.envs.render import car_render_state, renderer_for
 
         if self._renderer is None:
-            self._renderer = TrackRenderer(
-                self.track.mask,
-                view=self.config.render_view,
-                size_px=self.config.render_size_px,
-                centreline_px=self.world.centre_px,
-            )
-        p = self.world.kernel_params
+            self._renderer = renderer_for(self.world, self.config)
         dist = self.world.distances_px()
-        frames = []
-        for i in range(self.num_envs):
-            s = self.world.state[i]
-            frames.append(
-                self._renderer.frame(
-                    RenderState(
-                        pose_px=(float(s[batch.X]), float(s[batch.Y]), float(s[batch.H])),
-                        half_length_px=float(p[batch.P_HALF_LENGTH_PX]),
-                        half_width_px=float(p[batch.P_HALF_WIDTH_PX]),
-                        sensor_offset_px=float(p[batch.P_SENSOR_OFFSET_PX]),
-                        ray_angles_rad=self.world.angles,
-                        ray_lengths_px=dist[i],
-                        trail_px=np.zeros((0, 2)),
-                        obstacles=EMPTY_OBSTACLES,
-                        collided=bool(self.world.istate[i, batch.CTYPE]),
-                    )
-                )
+        no_trail = np.zeros((0, 2))
+        frames = [
+            self._renderer.frame(
+                car_render_state(self.world, i, dist[i], no_trail, EMPTY_OBSTACLES)
             )
+            for i in range(self.num_envs)
+        ]
         return tuple(frames)
 
     def close_extras(self, **kwargs: Any) -> None:
