@@ -125,7 +125,7 @@ def test_progress_kernel_matches_brute_force(campus, frac, lateral, hint_shift):
     n_seg = len(cx) - 1
     s_win, i_win = progress_kernel(cx, cy, campus.s_m, x, y, (i_full + hint_shift) % n_seg, 3)
     gap = abs(s_win - s_full)
-    assert min(gap, campus.length_m - gap) < 1e-9
+    assert min(gap, campus.length_m - gap) < 1e-7  # metres; ties at a vertex round apart
     # the returned segment is a nearest one (ties at shared vertices may pick either)
     lo, hi = campus.s_m[i_win], campus.s_m[i_win + 1]
     assert lo - 1e-9 <= s_win <= hi + 1e-9 or (s_win < 1e-9 and hi > campus.length_m - 1e-9)

@@ -50,6 +50,8 @@ N_PARAMS = 9
 @numba.njit(cache=True)
 def _step_range(
     safe,
+    block_index,
+    table,
     centre_x_px,
     centre_y_px,
     cum_s_px,
@@ -81,7 +83,10 @@ def _step_range(
     oy = np.empty(m)
     dx = np.empty(m)
     dy = np.empty(m)
+    sector = np.empty(m, np.int64)
     dist = np.empty(m)
+    n_sectors = table.shape[0]
+    sectors_per_rad = n_sectors / (2.0 * math.pi)
     for i in range(lo, hi):
         x, y, h = advance(
             state[i, X], state[i, Y], state[i, H], STEER_SIGN[actions[i]], step_px, yaw_step
@@ -113,6 +118,10 @@ def _step_range(
             oy[k] = sy
             dx[k] = ch * cos_a[j] - sh * sin_a[j]
             dy[k] = -(sh * cos_a[j] + ch * sin_a[j])
+            # the cone-map slice of pixel angle atan2(dy, dx) = -(h + angle_j), in [0, 2 pi)
+            a = -(h + angles[j])
+            a -= 2.0 * math.pi * math.floor(a / (2.0 * math.pi))
+            sector[k] = min(int(a * sectors_per_rad), n_sectors - 1)
         # progress along the circuit: signed arc-length change, wrapped at the start line
         s_new, seg = progress_kernel(
             centre_x_px, centre_y_px, cum_s_px, x, y, istate[i, SEG], window
@@ -125,7 +134,7 @@ def _step_range(
         state[i, S] = s_new
         istate[i, SEG] = seg
         state[i, PROGRESS] += ds / length_px
-    trace_rays(safe, ox, oy, dx, dy, max_range, dist)
+    trace_rays(block_index, table, ox, oy, dx, dy, sector, max_range, dist)
     clip_by_obstacles(ox, oy, dx, dy, obstacles, dist)
     inv_range = 1.0 / max_range
     for i in range(lo, hi):
@@ -136,6 +145,8 @@ def _step_range(
 @numba.njit(cache=True)
 def batch_step(
     safe: np.ndarray,
+    block_index: np.ndarray,
+    table: np.ndarray,
     centre_x_px: np.ndarray,
     centre_y_px: np.ndarray,
     cum_s_px: np.ndarray,
@@ -150,7 +161,8 @@ def batch_step(
 ) -> None:
     """Advance every car one step in place; write normalised sensor readings and rewards.
 
-    `safe` is `rays.safe_field(mask)` (the distance field the rays and footprints read);
+    `safe` is `rays.safe_field(mask)` (the distance field the footprint test reads);
+    `block_index`, `table` the cone map the rays read (`sim.cone.build_cone_map(mask)`);
     `centre_x_px`, `centre_y_px` (M,) is the closed circuit centreline in pixels (col, row;
     last point == first) with `cum_s_px` (M,) its cumulative arc length; `obstacles` (K, 5)
     the oriented rectangles (shared by all cars); `actions` (N,) int64 in {0 LEFT, 1 RIGHT,
@@ -158,6 +170,8 @@ def batch_step(
     """
     _step_range(
         safe,
+        block_index,
+        table,
         centre_x_px,
         centre_y_px,
         cum_s_px,
@@ -181,6 +195,8 @@ PARALLEL_MIN_CARS = 256  # below this the thread start-up costs more than it sav
 @numba.njit(cache=True, parallel=True)
 def batch_step_parallel(
     safe,
+    block_index,
+    table,
     centre_x_px,
     centre_y_px,
     cum_s_px,
@@ -201,6 +217,8 @@ def batch_step_parallel(
         hi = min(n, lo + PARALLEL_CHUNK)
         _step_range(
             safe,
+            block_index,
+            table,
             centre_x_px,
             centre_y_px,
             cum_s_px,

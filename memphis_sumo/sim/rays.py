@@ -1,7 +1,8 @@
-"""Ray casting for batches of cars: sphere tracing on a distance field, exact grid steps near walls.
+"""Ray casting for batches of cars: cone steps on a precomputed map, exact grid steps near walls.
 
-A ray jumps by the distance field's safe radius while it is far from walls, then crosses cells
-one boundary at a time (exact entry distance into the first non-drivable pixel, to 1e-6 px). Obstacles
+A ray jumps by the cone map's safe distance for its direction (`sim.cone`) while the way ahead
+is clear, then crosses cells one boundary at a time (exact entry distance into the first
+non-drivable pixel, to 1e-6 px). Obstacles
 (other vehicles, oriented rectangles) are intersected analytically; a ray reads the nearer hit.
 Pixel (row r, col c) covers x in [c, c+1), y in [r, r+1); outside the raster is non-drivable.
 """
@@ -13,6 +14,7 @@ import math
 import numba
 import numpy as np
 
+from memphis_sumo.sim.cone import BLOCK, BLOCK_SHIFT, ConeMap, build_cone_map, sector_of
 from memphis_sumo.sim.distance import distance_field
 
 # A free pixel with field value d (centre to nearest blocked centre) has no blocked pixel within
@@ -84,28 +86,33 @@ def safe_at(safe: np.ndarray, r: int, c: int) -> float:
     return safe[r, c]
 
 
+BLOCK_MASK = BLOCK - 1
 LANES = 16  # rays traced side by side, so the CPU overlaps their dependency chains
 
 
 @numba.njit(cache=True)
 def trace_rays(
-    safe: np.ndarray,
+    block_index: np.ndarray,
+    table: np.ndarray,
     ox: np.ndarray,
     oy: np.ndarray,
     dx: np.ndarray,
     dy: np.ndarray,
+    sector: np.ndarray,
     max_range: float,
     out: np.ndarray,
 ) -> None:
     """out[k] = distance (px, capped at max_range) from (ox[k], oy[k]) along unit (dx[k], dy[k])
-    to the first blocked pixel, for M rays.
+    to the first blocked pixel, for M rays; `sector[k]` is the ray's direction slice in the
+    cone map (`block_index`, `table`: see `sim.cone`).
 
-    Each iteration steps by max(safe radius, distance to the current cell's boundary): a
-    sphere step far from walls, an exact cell-by-cell walk near them, with no unpredictable
-    branch. A pool of LANES rays advances one iteration each in turn and a finished lane takes
-    the next ray, so a long ray down a corridor never runs alone and its latency is hidden.
+    Each iteration steps by max(cone step, distance to the current cell's boundary): a long
+    jump where the cone ahead is clear, an exact cell-by-cell walk next to a wall, with no
+    unpredictable branch. A pool of LANES rays advances one iteration each in turn and a
+    finished lane takes the next ray, so the CPU overlaps the rays' dependency chains.
     """
-    rows, cols = safe.shape
+    rows = block_index.shape[0] * BLOCK
+    cols = block_index.shape[1] * BLOCK
     m = ox.shape[0]
     inv_x = np.empty(m)
     inv_y = np.empty(m)
@@ -147,12 +154,13 @@ def trace_rays(
             else:
                 c = int(px)
                 r = int(py)
-                sv = safe_at(safe, r, c)
-                if sv < 0.0:  # entered a blocked pixel
+                blk = block_index[r >> BLOCK_SHIFT, c >> BLOCK_SHIFT]
+                v = 0 if blk < 0 else int(table[sector[k], blk, r & BLOCK_MASK, c & BLOCK_MASK])
+                if v == 0:  # entered a blocked pixel
                     done = True
                 else:
                     exit_t = min((c + off_x[k] - px) * inv_x[k], (r + off_y[k] - py) * inv_y[k])
-                    t += max(sv, exit_t) + 1e-6
+                    t += max(float(v - 1), exit_t) + 1e-6
                     if t >= max_range:
                         t = max_range
                         done = True
@@ -212,15 +220,18 @@ def clip_by_obstacles(
 
 
 @numba.njit(cache=True)
-def _cast_batch(safe, x, y, heading, angles, max_range, obstacles, out) -> None:
+def _cast_batch(block_index, table, x, y, heading, angles, max_range, obstacles, out) -> None:
     m = x.shape[0] * angles.shape[0]
     ox = np.empty(m)
     oy = np.empty(m)
     dx = np.empty(m)
     dy = np.empty(m)
+    sector = np.empty(m, np.int64)
     dist = np.empty(m)
     rays_of_cars(x, y, heading, angles, ox, oy, dx, dy)
-    trace_rays(safe, ox, oy, dx, dy, max_range, dist)
+    for k in range(m):
+        sector[k] = sector_of(dx[k], dy[k], table.shape[0])
+    trace_rays(block_index, table, ox, oy, dx, dy, sector, max_range, dist)
     clip_by_obstacles(ox, oy, dx, dy, obstacles, dist)
     n_rays = angles.shape[0]
     for i in range(x.shape[0]):
@@ -236,18 +247,19 @@ def cast_rays(
     angles: np.ndarray,
     max_range: float,
     *,
-    dist: np.ndarray | None = None,
+    cone: ConeMap | None = None,
     obstacles: np.ndarray | None = None,
     out: np.ndarray | None = None,
 ) -> np.ndarray:
     """float32[N, R]: distance (px) from each origin (x[i], y[i]) along heading[i] + angles[j].
 
     `heading` and `angles` are radians, counter-clockwise in the world (pixel direction
-    (cos a, -sin a)). `dist` is `distance_field(mask)` (computed if omitted: pass it when
+    (cos a, -sin a)). `cone` is `build_cone_map(mask)` (built if omitted: pass it when
     calling repeatedly). `obstacles` is a float64 (K, 5) array of oriented rectangles
     (cx_px, cy_px, heading_rad, half_length_px, half_width_px) that the rays also see.
     """
-    safe = safe_field(mask, dist)
+    if cone is None:
+        cone = build_cone_map(mask)
     x = np.atleast_1d(np.asarray(x, dtype=np.float64))
     y = np.atleast_1d(np.asarray(y, dtype=np.float64))
     heading = np.atleast_1d(np.asarray(heading, dtype=np.float64))
@@ -259,5 +271,7 @@ def cast_rays(
     )
     if out is None:
         out = np.empty((x.shape[0], angles.shape[0]), dtype=np.float32)
-    _cast_batch(safe, x, y, heading, angles, float(max_range), obstacles, out)
+    _cast_batch(
+        cone.block_index, cone.table, x, y, heading, angles, float(max_range), obstacles, out
+    )
     return out

@@ -7,16 +7,19 @@ state layout live in one place. Everything here is in pixels; metres only at the
 
 from __future__ import annotations
 
+import hashlib
 import math
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from memphis_sumo.errors import UserError
 from memphis_sumo.sim import batch
+from memphis_sumo.sim.cone import ConeMap, build_cone_map
 from memphis_sumo.sim.distance import distance_field
 from memphis_sumo.sim.rays import EMPTY_OBSTACLES, safe_field
-from memphis_sumo.track.circuit import progress_batch, progress_kernel
+from memphis_sumo.track.circuit import progress_kernel
 
 
 @dataclass(frozen=True)
@@ -79,7 +82,7 @@ class CarWorld:
         self.params = params
         self.num_cars = num_cars
         self.mask = np.ascontiguousarray(track.mask, dtype=np.bool_)
-        self.safe = _cached_safe_field(track)
+        self.safe, self.cone = _cached_fields(track)
         tf = track.transform
         self.m_per_px = float(tf.m_per_px)
         self.x_min_m = float(tf.x_min_m)
@@ -121,38 +124,19 @@ class CarWorld:
     def place(self, index, poses_m: np.ndarray) -> None:
         """Put cars `index` (int, slice or int array) at `poses_m` (n, 3) and zero their counters."""
         poses_m = np.asarray(poses_m, dtype=np.float64).reshape(-1, 3)
-        if isinstance(index, (int, np.integer)):  # one car (the single env's reset): scalars
-            x_m, y_m, h = poses_m[0].tolist()
-            col = (x_m - self.x_min_m) / self.m_per_px
-            row = (self.y_max_m - y_m) / self.m_per_px
-            s, seg = progress_kernel(
-                self.centre_x_px, self.centre_y_px, self.cum_s_px, col, row, -1, 1
-            )
-            st = self.state[index]
-            st[batch.X], st[batch.Y], st[batch.H] = col, row, h
-            st[batch.S], st[batch.PROGRESS], st[batch.DIST] = s, 0.0, 0.0
-            ist = self.istate[index]
-            ist[batch.SEG], ist[batch.CTYPE], ist[batch.HIT] = seg, batch.COLLISION_NONE, -1
-            return
+        idx = np.atleast_1d(np.arange(self.num_cars)[index]).astype(np.int64, copy=False)
         col, row = self.track.transform.xy_to_px(poses_m[:, 0], poses_m[:, 1])
-        idx = np.atleast_1d(np.arange(self.num_cars)[index])
-        col = np.ascontiguousarray(col, dtype=np.float64).reshape(-1)
-        row = np.ascontiguousarray(row, dtype=np.float64).reshape(-1)
-        s = np.empty(len(idx), dtype=np.float64)
-        seg = np.empty(len(idx), dtype=np.int64)
-        hints = np.full(len(idx), -1, dtype=np.int64)  # -1: global search for the first fix
-        progress_batch(
-            self.centre_x_px, self.centre_y_px, self.cum_s_px, col, row, hints, 1, s, seg
+        _place_cars(
+            idx,
+            col,
+            row,
+            np.ascontiguousarray(poses_m[:, 2]),
+            self.centre_x_px,
+            self.centre_y_px,
+            self.cum_s_px,
+            self.state,
+            self.istate,
         )
-        self.state[idx, batch.X] = col
-        self.state[idx, batch.Y] = row
-        self.state[idx, batch.H] = poses_m[:, 2]
-        self.state[idx, batch.S] = s
-        self.istate[idx, batch.SEG] = seg
-        self.state[idx, batch.PROGRESS] = 0.0
-        self.state[idx, batch.DIST] = 0.0
-        self.istate[idx, batch.CTYPE] = batch.COLLISION_NONE
-        self.istate[idx, batch.HIT] = -1
 
     # -- stepping -----------------------------------------------------------------------------
     def step(self, actions: np.ndarray, obstacles: np.ndarray = EMPTY_OBSTACLES) -> None:
@@ -164,6 +148,8 @@ class CarWorld:
         kernel = batch.batch_step_parallel if self.parallel else batch.batch_step
         kernel(
             self.safe,
+            self.cone.block_index,
+            self.cone.table,
             self.centre_x_px,
             self.centre_y_px,
             self.cum_s_px,
@@ -192,18 +178,38 @@ class CarWorld:
         return self.obs.astype(np.float64) * self.params.max_range_px
 
 
-_FIELD_CACHE: dict[int, tuple[object, np.ndarray]] = {}
+@numba.njit(cache=True)
+def _place_cars(idx, col, row, heading, centre_x_px, centre_y_px, cum_s_px, state, istate):
+    """Put cars idx[k] at (col[k], row[k], heading[k]) px with fresh counters and a first
+    progress fix (a search over the whole circuit). One call: autoreset runs it every step."""
+    for k in range(idx.shape[0]):
+        i = idx[k]
+        s, seg = progress_kernel(centre_x_px, centre_y_px, cum_s_px, col[k], row[k], -1, 1)
+        state[i, batch.X] = col[k]
+        state[i, batch.Y] = row[k]
+        state[i, batch.H] = heading[k]
+        state[i, batch.S] = s
+        state[i, batch.PROGRESS] = 0.0
+        state[i, batch.DIST] = 0.0
+        istate[i, batch.SEG] = seg
+        istate[i, batch.CTYPE] = batch.COLLISION_NONE
+        istate[i, batch.HIT] = -1
+
+
+_FIELD_CACHE: dict[tuple, tuple[np.ndarray, ConeMap]] = {}
 _FIELD_CACHE_SIZE = 4
 
 
-def _cached_safe_field(track) -> np.ndarray:
-    """The safe field of track.mask, computed once per mask object (envs often share a track)."""
-    key = id(track.mask)
+def _cached_fields(track) -> tuple[np.ndarray, ConeMap]:
+    """The safe field and cone map of track.mask, built once per mask content (envs and tests
+    load the same track many times; the cone map takes about a second on the default circuit)."""
+    mask = np.ascontiguousarray(track.mask, dtype=np.bool_)
+    key = (mask.shape, hashlib.blake2b(mask.tobytes(), digest_size=16).digest())
     hit = _FIELD_CACHE.get(key)
-    if hit is not None and hit[0] is track.mask:
-        return hit[1]
-    field = safe_field(track.mask, distance_field(track.mask))
+    if hit is not None:
+        return hit
+    fields = (safe_field(mask, distance_field(mask)), build_cone_map(mask))
     if len(_FIELD_CACHE) >= _FIELD_CACHE_SIZE:
         _FIELD_CACHE.pop(next(iter(_FIELD_CACHE)))
-    _FIELD_CACHE[key] = (track.mask, field)
-    return field
+    _FIELD_CACHE[key] = fields
+    return fields

@@ -40,51 +40,44 @@ JUNCTION_PIVOT_MAX_M = 30.0  # pivot turns on the junction centre when it is thi
 
 
 @numba.njit(cache=True, nogil=True)
-def _segment_projection(cx, cy, s_cum, i, x, y):  # pragma: no cover - numba
-    """(squared distance, s, lateral) of point (x, y) projected on segment i."""
-    dx = cx[i + 1] - cx[i]
-    dy = cy[i + 1] - cy[i]
-    seg2 = dx * dx + dy * dy
-    t = 0.0
-    if seg2 > 0.0:
-        t = ((x - cx[i]) * dx + (y - cy[i]) * dy) / seg2
-        t = min(1.0, max(0.0, t))
-    px = cx[i] + t * dx
-    py = cy[i] + t * dy
-    d2 = (x - px) ** 2 + (y - py) ** 2
-    seg = math.sqrt(seg2)
-    lateral = 0.0
-    if seg > 0.0:
-        lateral = (dx * (y - cy[i]) - dy * (x - cx[i])) / seg  # > 0: left of travel
-    return d2, s_cum[i] + t * seg, lateral
-
-
-@numba.njit(cache=True, nogil=True)
 def progress_kernel(cx, cy, s_cum, x, y, hint_index, window):  # pragma: no cover - numba
     """Arc length of (x, y)'s projection on the closed polyline (cx, cy), and its segment.
 
     Searches segments `hint_index - window .. hint_index + window` (wrapping around the loop),
     so a per-step call costs O(window); `hint_index < 0` searches all segments (use at reset).
     Units are whatever cx/cy/s_cum/x/y share (metres or pixels). Returns `(s, index)` with
-    `0 <= s < length` and `index` the segment to pass as the next hint.
+    `0 <= s < length` and `index` the segment to pass as the next hint. Runs once per car and
+    step, so the loop keeps to squared distances and one division per segment.
     """
     n_seg = len(cx) - 1
-    length = s_cum[n_seg]
-    best_d2 = np.inf
-    best_s = 0.0
-    best_i = 0
     if hint_index < 0 or 2 * window + 1 >= n_seg:
-        lo, count = 0, n_seg
+        i, count = 0, n_seg
     else:
-        lo, count = hint_index - window, 2 * window + 1
-    for k in range(count):
-        i = (lo + k) % n_seg
-        d2, s, _ = _segment_projection(cx, cy, s_cum, i, x, y)
+        i, count = hint_index - window, 2 * window + 1
+        if i < 0:
+            i += n_seg
+    best_d2 = np.inf
+    best_t = 0.0
+    best_i = 0
+    for _ in range(count):
+        dx = cx[i + 1] - cx[i]
+        dy = cy[i + 1] - cy[i]
+        seg2 = dx * dx + dy * dy
+        t = 0.0
+        if seg2 > 0.0:
+            t = min(1.0, max(0.0, ((x - cx[i]) * dx + (y - cy[i]) * dy) / seg2))
+        ex = x - cx[i] - t * dx
+        ey = y - cy[i] - t * dy
+        d2 = ex * ex + ey * ey
         if d2 < best_d2:
-            best_d2, best_s, best_i = d2, s, i
-    if best_s >= length:
-        best_s -= length
-    return best_s, best_i
+            best_d2, best_t, best_i = d2, t, i
+        i += 1
+        if i == n_seg:
+            i = 0
+    s = s_cum[best_i] + best_t * (s_cum[best_i + 1] - s_cum[best_i])
+    if s >= s_cum[n_seg]:
+        s -= s_cum[n_seg]
+    return s, best_i
 
 
 @numba.njit(cache=True, nogil=True)
