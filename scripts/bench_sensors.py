@@ -2,13 +2,15 @@
 
 Reference (the paper's pygame game): each of the 7 rays is extended one pixel at a time from the
 car until the pixel it reads (`Surface.get_at`, one call per pixel, plain Python) is off the
-road or 1000 px are reached. Ours: sphere tracing on a distance field inside one fused numba
-call per step (kinematics, collision, rays, progress, reward).
+road or 1000 px are reached. Ours: cone steps on a precomputed cone map (`sim.cone`), exact
+cell steps near walls, inside one fused numba call per step (kinematics, collision, rays,
+progress, reward).
 
     (a) single car: `gymnasium.make("MemphisTrack-v0")` steps/s; the reference env is the same
         env with its observation replaced by the reference sensor readings.
-    (b) batched: car-steps/s of the N-car vector env (default N = 1024); the reference runs the
-        same vector env and reads the reference sensors for every car.
+    (b) batched: car-steps/s of the N-car vector env (default N = 1024), with the share of the
+        time spent in the fused kernel (the rest is gymnasium bookkeeping: autoreset, infos);
+        the reference runs the same vector env and reads the reference sensors for every car.
 
 Both run on the default circuit (campus_loop) with random spawns and uniformly random actions
 (the exploration phase of DQN training), autoresetting crashed cars. The machine may be shared:
@@ -114,20 +116,34 @@ def bench_single(env, seconds: float, seed: int) -> tuple[float, int]:
 
 
 def bench_vector(venv, seconds: float, seed: int, sensors: PaperSensors | None, min_steps=1):
+    """(car-steps/s, steps, share of the time spent in the fused kernel) of the N-car env."""
     n = venv.num_envs
     rng = np.random.default_rng(seed)
     actions = rng.integers(0, 3, size=(64, n))
     venv.reset(seed=seed)
+    world_step = venv.world.step
+    in_kernel = [0.0]
+
+    def timed_step(*args):
+        t = time.perf_counter()
+        world_step(*args)
+        in_kernel[0] += time.perf_counter() - t
+
+    venv.world.step = timed_step
     steps, t0 = 0, time.perf_counter()
-    while True:
-        venv.step(actions[steps % 64])
-        if sensors is not None:  # the reference reads every car's rays the paper's way
-            for i in range(n):
-                reference_obs(venv.world, sensors, i)
-        steps += 1
-        if steps >= min_steps and time.perf_counter() - t0 >= seconds:
-            break
-    return steps * n / (time.perf_counter() - t0), steps
+    try:
+        while True:
+            venv.step(actions[steps % 64])
+            if sensors is not None:  # the reference reads every car's rays the paper's way
+                for i in range(n):
+                    reference_obs(venv.world, sensors, i)
+            steps += 1
+            if steps >= min_steps and time.perf_counter() - t0 >= seconds:
+                break
+    finally:
+        del venv.world.step  # back to the bound method
+    elapsed = time.perf_counter() - t0
+    return steps * n / elapsed, steps, in_kernel[0] / elapsed
 
 
 def main() -> None:
@@ -188,6 +204,14 @@ def main() -> None:
         f"(a) single car env.step: ours {ours_a:12,.0f} steps/s   reference {ref_a:10,.0f} "
         f"steps/s   ratio {ours_a / ref_a:8.1f}x   (target >= 20,000; {n_a} / {n_ra} steps)"
     )
+    from memphis_sumo.sim.cone import build_cone_map
+
+    t = time.perf_counter()
+    cone = build_cone_map(track.mask)
+    print(
+        f"cone map: {cone.sectors} sectors, {cone.table.nbytes / 1e6:.1f} MB, built in "
+        f"{time.perf_counter() - t:.2f} s (once per process and track)"
+    )
     venv = MemphisTrackVectorEnv(args.num_cars, track=track, random_spawn=True)
     results = {}
     for parallel in (False, True):
@@ -196,13 +220,14 @@ def main() -> None:
         results[parallel] = bench_vector(venv, args.seconds, args.seed, None)
     import numba
 
-    ref_b, n_rb = bench_vector(venv, args.seconds, args.seed, sensors, min_steps=1)
-    for parallel, (ours_b, n_b) in results.items():
+    ref_b, n_rb, _ = bench_vector(venv, args.seconds, args.seed, sensors, min_steps=1)
+    for parallel, (ours_b, n_b, share) in results.items():
         how = f"{numba.get_num_threads()} threads" if parallel else "1 thread"
         print(
             f"(b) batched, N = {args.num_cars}, {how}: ours {ours_b:12,.0f} car-steps/s   "
             f"reference {ref_b:10,.0f} car-steps/s   ratio {ours_b / ref_b:8.1f}x   "
-            f"(target >= 1,000,000; {n_b} / {n_rb} steps)"
+            f"(target >= 1,000,000; {n_b} / {n_rb} steps; {100 * share:.0f}% of it in the "
+            f"fused kernel: {ours_b / share:,.0f} car-steps/s there)"
         )
 
 

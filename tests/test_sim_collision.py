@@ -49,20 +49,17 @@ def test_mask_collision_matches_exact_overlap(seed, x, y, h, hl, hw):
     rng = np.random.default_rng(seed)
     mask = rng.random((40, 40)) > 0.02
     got, _ = footprint_collision(mask, x, y, h, hl, hw)
-    poly = corners(x, y, h, hl, hw)
-    # exact: does the rectangle overlap any blocked pixel by more than a sliver?
-    exact_any = False
-    deep = False
-    shrunk = corners(x, y, h, max(hl - 0.5, 0), max(hw - 0.5, 0))
-    for r, c in zip(*np.nonzero(~mask), strict=False):
-        if rect_overlaps_square(poly, c, r):
-            exact_any = True
-        if rect_overlaps_square(shrunk, c, r):
-            deep = True
-    if got == "road":
-        assert exact_any
-    if deep:  # sampling at 0.5 px can only miss overlaps thinner than its spacing
+    # exact: does the rectangle overlap a blocked pixel? Cases within 1e-6 px of touching one
+    # (a shrunk rectangle misses but a grown one hits) may go either way.
+    grown = corners(x, y, h, hl + 1e-6, hw + 1e-6)
+    shrunk = corners(x, y, h, hl - 1e-6, hw - 1e-6)
+    blocked = list(zip(*np.nonzero(~mask), strict=False))
+    hits_grown = any(rect_overlaps_square(grown, c, r) for r, c in blocked)
+    hits_shrunk = any(rect_overlaps_square(shrunk, c, r) for r, c in blocked)
+    if hits_shrunk:
         assert got == "road"
+    if not hits_grown:
+        assert got is None
 
 
 @settings(max_examples=150, deadline=None)
@@ -99,6 +96,14 @@ def test_leaving_the_raster_is_a_collision():
     assert footprint_collision(mask, 10, 10, 0.0, 3, 1)[0] is None
     assert footprint_collision(mask, 18.5, 10, 0.0, 3, 1)[0] == "road"
     assert footprint_collision(mask, -1, 10, 0.0, 3, 1)[0] == "road"
+
+
+def test_rectangle_wider_than_a_run_cap():
+    """Free runs are capped at 255 px: a 580 px long footprint still sees one blocked pixel."""
+    mask = np.ones((12, 600), bool)
+    assert footprint_collision(mask, 300, 6, 0.0, 290, 2)[0] is None
+    mask[7, 480] = False
+    assert footprint_collision(mask, 300, 6, 0.0, 290, 2)[0] == "road"
 
 
 def test_kinematics_circle_and_straight():

@@ -49,7 +49,8 @@ def pixel_span(mask, x, y, a, t_hit):
     dx, dy = math.cos(a), -math.sin(a)
     t = t_hit + 1e-5
     c, r = math.floor(x + t * dx), math.floor(y + t * dy)
-    assert blocked(mask, x + t * dx, y + t * dy)
+    if not blocked(mask, x + t * dx, y + t * dy):
+        return t_hit, t_hit  # the ray only grazed a blocked pixel's corner: a span of ~0
     lo, hi = -math.inf, math.inf
     for o, d, cell in ((x, dx, c), (y, dy, r)):
         if abs(d) < 1e-12:
@@ -85,7 +86,15 @@ def test_rays_match_brute_force(seed, h, w, density, ox, oy, heading):
     for j, rel in enumerate(angles):
         a = heading + rel
         exact = exact_entry(mask, x, y, a, max_range)
-        assert abs(got[j] - exact) < 1e-3, (j, got[j], exact)
+        # a ray passing within ~1e-6 px of a pixel corner may enter either neighbour (the
+        # kernel nudges each step by 1e-6 px): then either side's answer is right
+        side = (1e-5 * math.sin(a), 1e-5 * math.cos(a))
+        answers = [exact] + [
+            exact_entry(mask, x + k * side[0], y + k * side[1], a, max_range) for k in (-1, 1)
+        ]
+        assert min(abs(got[j] - e) for e in answers) < 1e-3, (j, got[j], answers)
+        if abs(got[j] - exact) >= 1e-3:
+            continue  # the corner case above: the march comparison below assumes no ambiguity
         coarse = march(mask, x, y, a, max_range, 1.0)
         # the 1-px march overshoots by < 1 px unless it stepped over the corner of the blocked
         # pixel we hit: then the ray's span inside that pixel holds no whole-pixel sample

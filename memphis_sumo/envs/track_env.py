@@ -123,7 +123,7 @@ def load_track(config: TrackEnvConfig):
     """The Track the config names: a rasterised directory, or built/cached from `config.track`.
 
     Loaded once per process and shared by every env that names the same track (the mask is
-    only read), so making many envs is cheap and they share one distance field.
+    only read), so making many envs is cheap and they share one distance field and cone map.
     """
     from memphis_sumo.track import ensure_track, load_track_dir
 

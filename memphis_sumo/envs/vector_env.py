@@ -16,6 +16,7 @@ from __future__ import annotations
 from typing import Any
 
 import gymnasium
+import numba
 import numpy as np
 from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, VectorEnv
@@ -27,6 +28,31 @@ from memphis_sumo.errors import UserError
 from memphis_sumo.sim import batch
 from memphis_sumo.sim.rays import EMPTY_OBSTACLES
 from memphis_sumo.sim.world import CarWorld
+
+SPAWN_POOL = 4096  # spawn poses drawn at a time
+
+
+@numba.njit(cache=True)
+def _finish_step(
+    state, istate, reward, resetting, end_on_lap, max_steps, steps, lap_completed,
+    terminated, truncated, rewards,
+):  # fmt: skip
+    """Per car after the kernel: step counts, lap flags, terminated / truncated and rewards;
+    a car that was just respawned (`resetting`) reports reward 0 and neither flag."""
+    for i in range(state.shape[0]):
+        if resetting[i]:
+            steps[i] = 0
+            terminated[i] = False
+            truncated[i] = False
+            rewards[i] = 0.0
+            continue
+        steps[i] += 1
+        if state[i, batch.PROGRESS] >= 1.0:
+            lap_completed[i] = True
+        term = istate[i, batch.CTYPE] != batch.COLLISION_NONE or (end_on_lap and lap_completed[i])
+        terminated[i] = term
+        truncated[i] = steps[i] >= max_steps and not term
+        rewards[i] = reward[i]
 
 
 class MemphisTrackVectorEnv(VectorEnv):
@@ -66,6 +92,8 @@ class MemphisTrackVectorEnv(VectorEnv):
         self._autoreset = np.zeros(self.num_envs, dtype=bool)
         self._true = np.ones(self.num_envs, dtype=bool)
         self._renderer = None
+        self._spawn_pool: np.ndarray | None = None
+        self._spawn_next = 0
 
     # -- gymnasium API --------------------------------------------------------------------------
     def reset(
@@ -76,6 +104,8 @@ class MemphisTrackVectorEnv(VectorEnv):
         if isinstance(seed, (list, tuple)):
             seed = int(np.random.SeedSequence(list(seed)).generate_state(1)[0])
         super().reset(seed=seed)
+        if seed is not None:
+            self._spawn_pool = None
         which = np.ones(self.num_envs, dtype=bool)
         if options and "reset_mask" in options:
             which = np.asarray(options["reset_mask"], dtype=bool)
@@ -104,18 +134,23 @@ class MemphisTrackVectorEnv(VectorEnv):
             acts = acts.copy()
             acts[resetting] = STRAIGHT
         self.world.step(acts, self._obstacles())
-        self.steps += 1
         w = self.world
-        self.lap_completed |= w.state[:, batch.PROGRESS] >= 1.0
-        collided = w.istate[:, batch.CTYPE] != batch.COLLISION_NONE
-        terminated = collided | (self.config.end_on_lap & self.lap_completed)
-        truncated = (self.steps >= self.config.max_steps) & ~terminated
-        rewards = w.reward.copy()
-        if resetting.size:
-            self.steps[resetting] = 0
-            terminated[resetting] = False
-            truncated[resetting] = False
-            rewards[resetting] = 0.0
+        terminated = np.empty(self.num_envs, dtype=bool)
+        truncated = np.empty(self.num_envs, dtype=bool)
+        rewards = np.empty(self.num_envs, dtype=np.float64)
+        _finish_step(
+            w.state,
+            w.istate,
+            w.reward,
+            self._autoreset,
+            self.config.end_on_lap,
+            self.config.max_steps,
+            self.steps,
+            self.lap_completed,
+            terminated,
+            truncated,
+            rewards,
+        )
         self._autoreset = terminated | truncated
         return w.obs.copy(), rewards, terminated, truncated, self._infos()
 
@@ -149,9 +184,17 @@ class MemphisTrackVectorEnv(VectorEnv):
         return EMPTY_OBSTACLES
 
     def _respawn(self, idx: np.ndarray) -> None:
+        """Place cars `idx` at the next spawn poses. Poses are drawn SPAWN_POOL at a time (a
+        draw costs tens of microseconds whatever its size, and autoreset respawns a few cars
+        every step); reseeding empties the pool, so the same seed gives the same episodes."""
         if idx.size == 0:
             return
-        poses = self.world.spawn_poses_m(idx.size, self.np_random, self.config.random_spawn)
+        if self._spawn_pool is None or self._spawn_next + idx.size > len(self._spawn_pool):
+            n = max(SPAWN_POOL, idx.size)
+            self._spawn_pool = self.world.spawn_poses_m(n, self.np_random, self.config.random_spawn)
+            self._spawn_next = 0
+        poses = self._spawn_pool[self._spawn_next : self._spawn_next + idx.size]
+        self._spawn_next += idx.size
         self.world.place(idx, poses)
         self.lap_completed[idx] = False
 

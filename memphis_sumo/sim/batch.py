@@ -50,6 +50,7 @@ N_PARAMS = 9
 @numba.njit(cache=True)
 def _step_range(
     safe,
+    run,
     block_index,
     table,
     centre_x_px,
@@ -98,7 +99,7 @@ def _step_range(
         # collision: road first (the car left the mask), then other vehicles
         ctype = COLLISION_NONE
         hit = -1
-        if footprint_hits_mask(safe, x, y, h, hl, hw):
+        if footprint_hits_mask(safe, run, x, y, h, hl, hw):
             ctype = COLLISION_ROAD
         else:
             hit = rect_hits_obstacle(x, y, h, hl, hw, obstacles)
@@ -145,6 +146,7 @@ def _step_range(
 @numba.njit(cache=True)
 def batch_step(
     safe: np.ndarray,
+    run: np.ndarray,
     block_index: np.ndarray,
     table: np.ndarray,
     centre_x_px: np.ndarray,
@@ -161,7 +163,8 @@ def batch_step(
 ) -> None:
     """Advance every car one step in place; write normalised sensor readings and rewards.
 
-    `safe` is `rays.safe_field(mask)` (the distance field the footprint test reads);
+    `safe` is `rays.safe_field(mask)` and `run` is `collision.free_run(mask)` (what the
+    footprint test reads);
     `block_index`, `table` the cone map the rays read (`sim.cone.build_cone_map(mask)`);
     `centre_x_px`, `centre_y_px` (M,) is the closed circuit centreline in pixels (col, row;
     last point == first) with `cum_s_px` (M,) its cumulative arc length; `obstacles` (K, 5)
@@ -170,6 +173,7 @@ def batch_step(
     """
     _step_range(
         safe,
+        run,
         block_index,
         table,
         centre_x_px,
@@ -195,6 +199,7 @@ PARALLEL_MIN_CARS = 256  # below this the thread start-up costs more than it sav
 @numba.njit(cache=True, parallel=True)
 def batch_step_parallel(
     safe,
+    run,
     block_index,
     table,
     centre_x_px,
@@ -217,6 +222,7 @@ def batch_step_parallel(
         hi = min(n, lo + PARALLEL_CHUNK)
         _step_range(
             safe,
+            run,
             block_index,
             table,
             centre_x_px,

@@ -1,7 +1,7 @@
 """Footprint collision of the car's rectangle: against the mask, and against other vehicles (SAT).
 
-Against the mask the rectangle is sampled on a grid of at most `SAMPLE_PX` spacing (edges
-included) wherever the distance field cannot clear it outright, which skips almost every step. Against
+Against the mask: where the distance field cannot clear the rectangle outright, an exact
+row-by-row test reads one entry of a free-run map per pixel row the rectangle spans. Against
 oriented rectangles the separating-axis test is exact.
 """
 
@@ -14,49 +14,100 @@ import numpy as np
 
 from memphis_sumo.sim.rays import EMPTY_OBSTACLES, safe_at, safe_field
 
-SAMPLE_PX = 0.5  # grid spacing of footprint samples [px]; a miss needs a sliver under this
+
+@numba.njit(cache=True)
+def free_run(mask: np.ndarray) -> np.ndarray:
+    """uint8[H, W]: how many drivable pixels start at (r, c) going right (capped at 255), so
+    one read tells whether a run of pixels in a row is all drivable."""
+    h, w = mask.shape
+    out = np.zeros((h, w), np.uint8)
+    for r in range(h):
+        run = 0
+        for c in range(w - 1, -1, -1):
+            run = min(run + 1, 255) if mask[r, c] else 0
+            out[r, c] = run
+    return out
 
 
 @numba.njit(cache=True, inline="always")
-def _blocked(safe: np.ndarray, px: float, py: float) -> bool:
-    if px < 0.0 or py < 0.0 or px >= safe.shape[1] or py >= safe.shape[0]:
+def _extend(lo: float, hi: float, v: float) -> tuple[float, float]:
+    return min(lo, v), max(hi, v)
+
+
+@numba.njit(cache=True, inline="always")
+def _edge_x_range(lo, hi, xa, ya, xb, yb, y0, y1):
+    """Extend [lo, hi] by where edge (a, b) crosses the strip y0 <= y <= y1 (a included)."""
+    if y0 <= ya <= y1:
+        lo, hi = _extend(lo, hi, xa)
+    if ya != yb:
+        slope = (xb - xa) / (yb - ya)
+        ylo = min(ya, yb)
+        yhi = max(ya, yb)
+        if ylo <= y0 <= yhi:
+            lo, hi = _extend(lo, hi, xa + (y0 - ya) * slope)
+        if ylo <= y1 <= yhi:
+            lo, hi = _extend(lo, hi, xa + (y1 - ya) * slope)
+    return lo, hi
+
+
+@numba.njit(cache=True)
+def _rows_hit(run, x, y, ux, uy, hl, hw) -> bool:
+    """Exact test, row by row: the rectangle's x-extent in each pixel row must be one run of
+    drivable pixels."""
+    rows, cols = run.shape
+    vx, vy = -uy, ux
+    ax, ay = x + hl * ux + hw * vx, y + hl * uy + hw * vy  # the four corners, in order
+    bx, by = x + hl * ux - hw * vx, y + hl * uy - hw * vy
+    cx, cy = x - hl * ux - hw * vx, y - hl * uy - hw * vy
+    dx, dy = x - hl * ux + hw * vx, y - hl * uy + hw * vy
+    ymin = min(ay, by, cy, dy)
+    ymax = max(ay, by, cy, dy)
+    if ymin < 0.0 or ymax >= rows:
         return True
-    return safe[int(py), int(px)] < 0.0
+    for r in range(int(ymin), int(ymax) + 1):
+        y0 = max(float(r), ymin)
+        y1 = min(r + 1.0, ymax)
+        lo, hi = 1e300, -1e300
+        lo, hi = _edge_x_range(lo, hi, ax, ay, bx, by, y0, y1)
+        lo, hi = _edge_x_range(lo, hi, bx, by, cx, cy, y0, y1)
+        lo, hi = _edge_x_range(lo, hi, cx, cy, dx, dy, y0, y1)
+        lo, hi = _edge_x_range(lo, hi, dx, dy, ax, ay, y0, y1)
+        if lo < 0.0 or hi >= cols:
+            return True
+        c = int(lo)
+        need = int(hi) - c + 1
+        while need > 0:  # runs are capped at 255: a wider rectangle takes several reads
+            got = int(run[r, c])
+            if got == 0:
+                return True
+            c += min(got, need)
+            need -= got
+    return False
 
 
 @numba.njit(cache=True)
 def footprint_hits_mask(
-    safe: np.ndarray, x: float, y: float, h: float, hl: float, hw: float
+    safe: np.ndarray, run: np.ndarray, x: float, y: float, h: float, hl: float, hw: float
 ) -> bool:
     """True if the rectangle (centre x, y px; heading h; half length/width px) touches a blocked pixel.
 
-    The rectangle is cut into slabs across its length, each inside a disc; a slab whose disc
-    the safe field clears is skipped, the others are sampled on a grid of SAMPLE_PX spacing.
-    `safe` is `rays.safe_field(mask)`.
+    Fast path: the rectangle is cut into slabs across its length, each inside a disc; if the
+    safe field clears every disc, nothing is hit. Otherwise the exact row-by-row test on the
+    free-run map decides. `safe` is `rays.safe_field(mask)`, `run` is `free_run(mask)`.
     """
     ux = math.cos(h)
     uy = -math.sin(h)
-    vx = -uy
-    vy = ux
     n_slabs = max(1, int(math.ceil(hl / max(hw, 1e-9))))
     sl = hl / n_slabs  # half length of a slab
     radius = math.sqrt(sl * sl + hw * hw)
-    nv = int(math.ceil(2.0 * hw / SAMPLE_PX)) + 1
-    nu = int(math.ceil(2.0 * sl / SAMPLE_PX)) + 1
     for k in range(n_slabs):
         ac = -hl + (2 * k + 1) * sl
         px = x + ac * ux
         py = y + ac * uy
-        if _blocked(safe, px, py):
+        if px < 0.0 or py < 0.0 or px >= safe.shape[1] or py >= safe.shape[0]:
             return True
-        if safe_at(safe, int(py), int(px)) > radius:
-            continue
-        for i in range(nu):
-            a = ac - sl + 2.0 * sl * i / (nu - 1)
-            for j in range(nv):
-                b = -hw + 2.0 * hw * j / (nv - 1)
-                if _blocked(safe, x + a * ux + b * vx, y + a * uy + b * vy):
-                    return True
+        if safe_at(safe, int(py), int(px)) <= radius:
+            return _rows_hit(run, x, y, ux, uy, hl, hw)
     return False
 
 
@@ -111,8 +162,9 @@ def footprint_collision(
     obstacles: np.ndarray | None = None,
 ) -> tuple[str | None, int]:
     """('road' | 'vehicle' | None, obstacle index or -1) for one car rectangle."""
+    mask = np.asarray(mask, dtype=bool)
     safe = safe_field(mask, dist)
-    if footprint_hits_mask(safe, x, y, heading, half_length_px, half_width_px):
+    if footprint_hits_mask(safe, free_run(mask), x, y, heading, half_length_px, half_width_px):
         return "road", -1
     obs = EMPTY_OBSTACLES if obstacles is None else np.asarray(obstacles, np.float64).reshape(-1, 5)
     k = rect_hits_obstacle(x, y, heading, half_length_px, half_width_px, obs)

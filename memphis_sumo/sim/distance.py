@@ -1,7 +1,7 @@
 """Exact Euclidean distance field of a drivable mask (Felzenszwalb-Huttenlocher, numba).
 
-The ray caster sphere-traces on this field: a free pixel's value bounds how far a ray may jump
-without meeting an obstacle pixel. No scipy needed.
+The footprint test and the one-sector cone map read this field: a free pixel's value bounds how
+far any point inside it may move without meeting an obstacle pixel. No scipy needed.
 """
 
 from __future__ import annotations

@@ -90,6 +90,15 @@ BLOCK_MASK = BLOCK - 1
 LANES = 16  # rays traced side by side, so the CPU overlaps their dependency chains
 
 
+@numba.njit(cache=True, inline="always")
+def _blocked(block_index: np.ndarray, table: np.ndarray, sector: int, r: int, c: int) -> bool:
+    """Whether pixel (r, c) is blocked (or outside the raster), read off the cone map."""
+    if r < 0 or c < 0 or r >= block_index.shape[0] * BLOCK or c >= block_index.shape[1] * BLOCK:
+        return True
+    blk = block_index[r >> BLOCK_SHIFT, c >> BLOCK_SHIFT]
+    return blk < 0 or table[sector, blk, r & BLOCK_MASK, c & BLOCK_MASK] == 0
+
+
 @numba.njit(cache=True)
 def trace_rays(
     block_index: np.ndarray,
@@ -159,11 +168,24 @@ def trace_rays(
                 if v == 0:  # entered a blocked pixel
                     done = True
                 else:
-                    exit_t = min((c + off_x[k] - px) * inv_x[k], (r + off_y[k] - py) * inv_y[k])
-                    t += max(float(v - 1), exit_t) + 1e-6
-                    if t >= max_range:
-                        t = max_range
-                        done = True
+                    tx = (c + off_x[k] - px) * inv_x[k]
+                    ty = (r + off_y[k] - py) * inv_y[k]
+                    exit_t = min(tx, ty)
+                    if exit_t > v - 1 and abs(tx - ty) < 1e-5:
+                        # leaving through a corner: the nudge below would skip both cells
+                        # beside it, so look at them (one blocked: the ray touches it here)
+                        cs = c + (1 if off_x[k] > 0.0 else -1)
+                        rs = r + (1 if off_y[k] > 0.0 else -1)
+                        if _blocked(block_index, table, sector[k], r, cs) or _blocked(
+                            block_index, table, sector[k], rs, c
+                        ):
+                            t += exit_t
+                            done = True
+                    if not done:
+                        t += max(float(v - 1), exit_t) + 1e-6
+                        if t >= max_range:
+                            t = max_range
+                            done = True
             if done:
                 out[k] = t
                 lane_t[lane] = 0.0

@@ -16,6 +16,7 @@ import numpy as np
 
 from memphis_sumo.errors import UserError
 from memphis_sumo.sim import batch
+from memphis_sumo.sim.collision import free_run
 from memphis_sumo.sim.cone import ConeMap, build_cone_map
 from memphis_sumo.sim.distance import distance_field
 from memphis_sumo.sim.rays import EMPTY_OBSTACLES, safe_field
@@ -82,7 +83,7 @@ class CarWorld:
         self.params = params
         self.num_cars = num_cars
         self.mask = np.ascontiguousarray(track.mask, dtype=np.bool_)
-        self.safe, self.cone = _cached_fields(track)
+        self.safe, self.free_run, self.cone = _cached_fields(track)
         tf = track.transform
         self.m_per_px = float(tf.m_per_px)
         self.x_min_m = float(tf.x_min_m)
@@ -148,6 +149,7 @@ class CarWorld:
         kernel = batch.batch_step_parallel if self.parallel else batch.batch_step
         kernel(
             self.safe,
+            self.free_run,
             self.cone.block_index,
             self.cone.table,
             self.centre_x_px,
@@ -196,19 +198,19 @@ def _place_cars(idx, col, row, heading, centre_x_px, centre_y_px, cum_s_px, stat
         istate[i, batch.HIT] = -1
 
 
-_FIELD_CACHE: dict[tuple, tuple[np.ndarray, ConeMap]] = {}
+_FIELD_CACHE: dict[tuple, tuple[np.ndarray, np.ndarray, ConeMap]] = {}
 _FIELD_CACHE_SIZE = 4
 
 
-def _cached_fields(track) -> tuple[np.ndarray, ConeMap]:
-    """The safe field and cone map of track.mask, built once per mask content (envs and tests
+def _cached_fields(track) -> tuple[np.ndarray, np.ndarray, ConeMap]:
+    """The safe field, free-run map and cone map of track.mask, built once per mask content (envs and tests
     load the same track many times; the cone map takes about a second on the default circuit)."""
     mask = np.ascontiguousarray(track.mask, dtype=np.bool_)
     key = (mask.shape, hashlib.blake2b(mask.tobytes(), digest_size=16).digest())
     hit = _FIELD_CACHE.get(key)
     if hit is not None:
         return hit
-    fields = (safe_field(mask, distance_field(mask)), build_cone_map(mask))
+    fields = (safe_field(mask, distance_field(mask)), free_run(mask), build_cone_map(mask))
     if len(_FIELD_CACHE) >= _FIELD_CACHE_SIZE:
         _FIELD_CACHE.pop(next(iter(_FIELD_CACHE)))
     _FIELD_CACHE[key] = fields
