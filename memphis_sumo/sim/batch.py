@@ -97,9 +97,11 @@ def _step_range(
         state[i, H] = h
         state[i, DIST] += step_px
         # collision: road first (the car left the mask), then other vehicles
+        ch = math.cos(h)
+        sh = math.sin(h)
         ctype = COLLISION_NONE
         hit = -1
-        if footprint_hits_mask(safe, run, x, y, h, hl, hw):
+        if footprint_hits_mask(safe, run, x, y, ch, -sh, hl, hw):
             ctype = COLLISION_ROAD
         else:
             hit = rect_hits_obstacle(x, y, h, hl, hw, obstacles)
@@ -109,8 +111,6 @@ def _step_range(
         istate[i, HIT] = hit
         reward_out[i] = params[P_REWARD_CRASH] if ctype != COLLISION_NONE else params[P_REWARD_STEP]
         # sensors from the middle of the car's front edge
-        ch = math.cos(h)
-        sh = math.sin(h)
         sx = x + offset * ch
         sy = y - offset * sh
         for j in range(n_rays):  # direction h + angle_j by rotation: one sin/cos per car

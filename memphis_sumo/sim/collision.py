@@ -87,16 +87,22 @@ def _rows_hit(run, x, y, ux, uy, hl, hw) -> bool:
 
 @numba.njit(cache=True)
 def footprint_hits_mask(
-    safe: np.ndarray, run: np.ndarray, x: float, y: float, h: float, hl: float, hw: float
+    safe: np.ndarray,
+    run: np.ndarray,
+    x: float,
+    y: float,
+    ux: float,
+    uy: float,
+    hl: float,
+    hw: float,
 ) -> bool:
-    """True if the rectangle (centre x, y px; heading h; half length/width px) touches a blocked pixel.
+    """True if the rectangle (centre x, y px; unit heading (ux, uy) = (cos h, -sin h) in pixel
+    space; half length/width px) touches a blocked pixel.
 
     Fast path: the rectangle is cut into slabs across its length, each inside a disc; if the
     safe field clears every disc, nothing is hit. Otherwise the exact row-by-row test on the
     free-run map decides. `safe` is `rays.safe_field(mask)`, `run` is `free_run(mask)`.
     """
-    ux = math.cos(h)
-    uy = -math.sin(h)
     n_slabs = max(1, int(math.ceil(hl / max(hw, 1e-9))))
     sl = hl / n_slabs  # half length of a slab
     radius = math.sqrt(sl * sl + hw * hw)
@@ -164,7 +170,8 @@ def footprint_collision(
     """('road' | 'vehicle' | None, obstacle index or -1) for one car rectangle."""
     mask = np.asarray(mask, dtype=bool)
     safe = safe_field(mask, dist)
-    if footprint_hits_mask(safe, free_run(mask), x, y, heading, half_length_px, half_width_px):
+    ux, uy = math.cos(heading), -math.sin(heading)
+    if footprint_hits_mask(safe, free_run(mask), x, y, ux, uy, half_length_px, half_width_px):
         return "road", -1
     obs = EMPTY_OBSTACLES if obstacles is None else np.asarray(obstacles, np.float64).reshape(-1, 5)
     k = rect_hits_obstacle(x, y, heading, half_length_px, half_width_px, obs)
