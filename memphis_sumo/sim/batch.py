@@ -163,10 +163,9 @@ def batch_step(
 ) -> None:
     """Advance every car one step in place; write normalised sensor readings and rewards.
 
-    `safe` is `rays.safe_field(mask)` and `run` is `collision.free_run(mask)` (what the
-    footprint test reads);
-    `block_index`, `table` the cone map the rays read (`sim.cone.build_cone_map(mask)`);
-    `centre_x_px`, `centre_y_px` (M,) is the closed circuit centreline in pixels (col, row;
+    `safe` (`rays.safe_field(mask)`) and `run` (`collision.free_run(mask)`) are what the
+    footprint test reads, `block_index` and `table` the cone map the rays read
+    (`cone.build_cone_map(mask)`); `centre_x_px`, `centre_y_px` (M,) is the closed circuit centreline in pixels (col, row;
     last point == first) with `cum_s_px` (M,) its cumulative arc length; `obstacles` (K, 5)
     the oriented rectangles (shared by all cars); `actions` (N,) int64 in {0 LEFT, 1 RIGHT,
     2 STRAIGHT}.
