@@ -51,6 +51,10 @@ SLOWER = 4  # speed-action set only: brake by speed_delta_mps, keep the heading
 SPEED_ACTION_NAMES = ("LEFT", "RIGHT", "STRAIGHT", "FASTER", "SLOWER")
 _SPAWN_ATTEMPTS = 12  # blocked spawns: wait for traffic a few times, then random poses
 _SPAWN_WAIT_STEPS = 5
+# the kinematics' own step, run as plain Python for the one ego (a numba call from Python
+# costs more than its arithmetic), with the steering signs as Python floats
+_advance = advance.py_func
+_STEER = tuple(float(v) for v in STEER_SIGN)
 
 
 # Saved warm-up states keep full precision and the RNG, so a run loaded from one continues
@@ -144,7 +148,14 @@ class MemphisTrafficEnv(MemphisTrackEnv):
         if traffic.speed_actions:
             self.action_space = spaces.Discrete(len(SPEED_ACTION_NAMES))
         self.speed_mps = config.speed_mps
-        self._base_step_px = float(self.world.kernel_params[batch.P_STEP_PX])
+        w = self.world
+        self._base_step_px = float(w.kernel_params[batch.P_STEP_PX])
+        self._yaw_step_rad = float(w.kernel_params[batch.P_YAW_STEP_RAD])
+        # raster origin (m), scale and the car's half length (px) as floats, read every step
+        self._frame = (
+            float(w.x_min_m), float(w.y_max_m), float(w.m_per_px),
+            float(w.kernel_params[batch.P_HALF_LENGTH_PX]),
+        )  # fmt: skip
         self._obstacles_px = EMPTY_OBSTACLES
         self._obstacle_ids: list[str] = []
         self._ego_in_sumo = False
@@ -202,10 +213,9 @@ class MemphisTrafficEnv(MemphisTrackEnv):
 
     def _ego_front_m(self, x_px: float, y_px: float, h: float) -> tuple[float, float, float]:
         """SUMO pose of the ego: front-bumper centre (m) and SUMO angle (deg clockwise from N)."""
-        w = self.world
-        hl = w.kernel_params[batch.P_HALF_LENGTH_PX]
-        fx = w.x_min_m + (x_px + hl * math.cos(h)) * w.m_per_px
-        fy = w.y_max_m - (y_px - hl * math.sin(h)) * w.m_per_px
+        x0, y0, m_per_px, half_length_px = self._frame
+        fx = x0 + (x_px + half_length_px * math.cos(h)) * m_per_px
+        fy = y0 - (y_px - half_length_px * math.sin(h)) * m_per_px
         return fx, fy, 90.0 - math.degrees(h)
 
     def _on_reset(self, options: dict[str, Any]) -> None:
@@ -340,18 +350,17 @@ class MemphisTrafficEnv(MemphisTrackEnv):
         """Predict the ego pose, push it to SUMO, step SUMO, read traffic, then the kernel."""
         w = self.world
         if self._sumo_error is None:
-            s = w.state[0]
-            p = w.kernel_params
-            nx, ny, nh = advance(
-                s[batch.X], s[batch.Y], s[batch.H], STEER_SIGN[action],
-                p[batch.P_STEP_PX], p[batch.P_YAW_STEP_RAD],
+            s = w.state[0].tolist()  # Python floats: the pure-Python `advance` below is then
+            p = w.kernel_params  # cheaper than a numba dispatch for one car
+            nx, ny, nh = _advance(
+                s[batch.X], s[batch.Y], s[batch.H], _STEER[action],
+                float(p[batch.P_STEP_PX]), self._yaw_step_rad,
             )  # fmt: skip
-            fx, fy, angle = self._ego_front_m(nx, ny, nh)
             try:
-                be = self.backend
                 # a vanished ego fails here (or in the step, through its context
                 # subscription) with "Vehicle 'ego' is not known": a SumoError either way
-                be.move(EGO_ID, fx, fy, angle)
+                be = self.backend
+                be.move(EGO_ID, *self._ego_front_m(nx, ny, nh))
                 be.step()
                 self._read_traffic(be.context(EGO_ID))
                 departed, arrived, teleports = be.step_counts()
@@ -374,8 +383,8 @@ class MemphisTrafficEnv(MemphisTrackEnv):
         A plain loop: K is a handful of vehicles, where numpy's per-call overhead would cost
         more than the arithmetic.
         """
-        w = self.world
-        x0, y0, inv = w.x_min_m, w.y_max_m, 1.0 / w.m_per_px
+        x0, y0, m_per_px, _ = self._frame
+        inv = 1.0 / m_per_px
         ids: list[str] = []
         rows: list[tuple[float, float, float, float, float]] = []
         for vid, v in context.items():
