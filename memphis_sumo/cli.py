@@ -7,7 +7,7 @@ import importlib
 import logging
 import sys
 
-from memphis_sumo.errors import UserError
+from memphis_sumo.errors import ToolError, UserError
 
 # Subcommand modules under memphis_sumo/commands/, in the order `--help` lists them. Each module
 # keeps heavy imports (torch, SUMO) inside its run function so `--help` stays fast.
@@ -49,7 +49,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     try:
         return int(args.func(args) or 0)
-    except UserError as exc:
+    except (UserError, ToolError) as exc:
         print(f"memphis-sumo {args.command}: error: {exc}", file=sys.stderr)
         return exc.exit_code
     except KeyboardInterrupt:

@@ -1,4 +1,5 @@
-"""User-facing errors: the CLI prints them as one line and exits with status 2."""
+"""User-facing errors: the CLI prints them as one line and exits with status 2 (bad input) or 1
+(an external tool failed)."""
 
 from __future__ import annotations
 
@@ -11,3 +12,9 @@ class UserError(Exception):
 
 class SumoNotFoundError(UserError):
     """SUMO binaries or tools cannot be located."""
+
+
+class ToolError(RuntimeError):
+    """An external tool (SUMO) failed at run time, not because of the input: one line, exit 1."""
+
+    exit_code = 1

@@ -3,12 +3,16 @@
 from __future__ import annotations
 
 import json
+import shutil
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
 
 from memphis_sumo import paths
 from memphis_sumo.cli import main
+from memphis_sumo.sumo.backend import live_sumo_pids
 
 RUSH = paths.SCENARIOS_DIR / "rush_hour.toml"
 LIGHT = paths.SCENARIOS_DIR / "light_traffic.toml"
@@ -157,3 +161,30 @@ def test_train_in_traffic_with_the_agents_loop(tmp_path, quick_light, capsys):
     assert main(["traffic", "--scenario", str(quick_light), "--model", str(out / "best.pt"),
                  "--episodes", "1"]) == 0  # fmt: skip
     assert "1 episodes" in capsys.readouterr().out
+
+
+@pytest.mark.skipif(shutil.which("xvfb-run") is None, reason="needs xvfb-run (apt install xvfb)")
+def test_traffic_with_sumo_gui_under_xvfb(quick_light, tmp_path):
+    """`--gui` starts the wheel's sumo-gui through traci (here on a virtual X display), runs
+    the episode and leaves no sumo-gui behind."""
+    out = tmp_path / "gui.json"
+    cmd = [
+        "xvfb-run", "-a", sys.executable, "-c", "import sys; from memphis_sumo.cli import main; sys.exit(main())",
+        "traffic", "--scenario", str(quick_light), "--policy", "priority",
+        "--backend", "traci", "--gui", "--episodes", "1", "--json", str(out),
+    ]  # fmt: skip
+    done = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert json.loads(out.read_text())["episodes"] == 1
+    assert live_sumo_pids("sumo-gui") == []
+
+
+def test_sumo_that_cannot_start_is_one_line_exit_1(quick_light, capsys, monkeypatch):
+    """sumo-gui without a display exits at once: a tool failure, not bad input (exit 1)."""
+    monkeypatch.delenv("DISPLAY", raising=False)
+    argv = ["traffic", "--scenario", str(quick_light), "--policy", "priority"]
+    rc = main([*argv, "--backend", "traci", "--gui", "--episodes", "1"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 1
+    assert err[-1].startswith("memphis-sumo traffic: error: SUMO cannot start this scenario")
+    assert "Traceback" not in "\n".join(err)

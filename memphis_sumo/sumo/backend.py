@@ -20,7 +20,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, Literal
 
-from memphis_sumo.errors import UserError
+from memphis_sumo.errors import ToolError, UserError
 from memphis_sumo.sumo import locate
 
 log = logging.getLogger(__name__)
@@ -49,7 +49,7 @@ _labels = itertools.count()
 _libsumo_owner: Backend | None = None
 
 
-class SumoError(RuntimeError):
+class SumoError(ToolError):
     """SUMO failed while running: a TraCI error, a lost connection or a vanished vehicle."""
 
 
