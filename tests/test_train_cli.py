@@ -32,6 +32,8 @@ def test_evaluate_corrupt_model(capsys, tmp_path):
         (["train", "--algo", "dqn", "--episodes", "0"], "--episodes: expected an integer >= 1"),
         (["train", "--algo", "dqn", "--max-minutes", "-1"], "--max-minutes: expected a positive"),
         (["train", "--algo", "dqn", "--num-envs", "0"], "--num-envs: expected an integer >= 1"),
+        (["train", "--algo", "dqn", "--confirm-episodes", "-1"], "--confirm-episodes: expected"),
+        (["train", "--algo", "dqn", "--confirm-episodes", "9990"], "at most 10000"),
         (["compare", "--algos", "dqn,sarsa"], "--algos: unknown algorithm 'sarsa'"),
         (["compare", "--seeds", "0"], "--seeds: expected an integer >= 1"),
     ],

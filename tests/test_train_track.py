@@ -55,6 +55,26 @@ def test_same_seed_same_curve_on_the_track(tmp_path):
     assert all((wa[k] == wb[k]).all() for k in wa)
 
 
+def test_best_model_is_confirmed_and_its_score_reproduces_sequentially(tmp_path):
+    """best.pt's evaluation (batched, screen + confirmation) is what `evaluate` would give."""
+    make_env, make_vec = env_factories(None, random_spawn=True)
+    config = TrainConfig(
+        agent=make_config("modified-dqn", "tuned"),
+        max_env_steps=1500,
+        eval_every_steps=500,
+        eval_episodes=2,
+        confirm_episodes=3,
+    )
+    train(config, tmp_path / "run", make_env, make_vec, progress_bar=False)
+    saved = load_checkpoint(tmp_path / "run" / "best.pt")["eval"]
+    assert saved["episodes"] == 5  # 2 screening + 3 confirming episodes, seeds 10000..10004
+    again = summarise(evaluate_policy(load_policy(tmp_path / "run" / "best.pt"), make_env(), 5))
+    assert (saved["mean_reward"], saved["mean_progress"]) == (
+        again["mean_reward"],
+        again["mean_progress"],
+    )
+
+
 def test_batched_env_training(tmp_path):
     result = _train(tmp_path / "vec", "double-dqn", steps=1200, num_envs=8)
     assert result.global_step >= 1200 and len(result.history) >= 8

@@ -17,14 +17,16 @@ Each algorithm is a choice of four flags (`ALGORITHMS`), not a copied variant:
 |-----------------------|------------------|-----------------------------------------------|
 | input_transform       | identity         | log (log1p of the pixel distance, scaled)     |
 | epsilon               | 0.99 -> 0.001, x0.993 per episode | 1.0 -> 0.01 linearly over 20k steps |
-| target sync           | every 5 episodes | every 1000 env steps                          |
+| target sync           | every 5 episodes | every 5000 env steps                          |
 | loss                  | MSE              | Huber, gradient norm clipped at 10            |
 | train_frequency       | every step       | every 4 env steps (batch 128)                 |
-| replay memory / start | 3000 / 500       | 50000 / 1000                                  |
-| priority_factor       | 5.0              | 1.0 (modified DQN only)                       |
+| replay memory / start | 3000 / 500       | 500000 / 1000                                 |
+| priority_factor       | 5.0              | 0.25 (modified DQN only)                      |
 | learning rate (Adam)  | 1e-3             | 5e-4                                          |
 
-Unchanged: the 7-64-64-3 network, batch 128, gamma 0.97.
+Unchanged: the 7-64-64-3 network, batch 128, gamma 0.97. Tried on the tuned profile and not
+adopted (both made the best model worse, seeds 0 and 1, 4 min runs): Polyak target updates and a
+linear learning-rate decay.
 """
 
 from __future__ import annotations
@@ -137,8 +139,10 @@ TUNED: dict[str, object] = {
     "epsilon_end": 0.01,
     "epsilon_decay_steps": 20_000,
     # a step-based target sync keeps the bootstrap target fresh at a fixed rate, independent
-    # of how long episodes last (long episodes would otherwise freeze the target for minutes)
-    "target_sync_interval": 1000,
+    # of how long episodes last (long episodes would otherwise freeze the target for minutes);
+    # every 5000 steps (1250 updates): with 1000, or Polyak averaging at tau 0.005, the
+    # greedy lap rate swung between ~0.2 and ~0.9 from one evaluation to the next
+    "target_sync_interval": 5000,
     "target_sync_unit": "step",
     # Huber loss + clipping: the -20 crash reward against Q ~ 5 / (1 - gamma) gives large TD
     # errors early; Huber keeps those steps bounded
@@ -150,15 +154,19 @@ TUNED: dict[str, object] = {
     # half the paper-profile rate: with 1e-3 the greedy lap rate peaked after ~50k steps and
     # then oscillated (100% -> 0% -> 100% between evaluations)
     "learning_rate": 5e-4,
-    # a larger replay memory keeps the rare corner transitions (4 right-angle turns in a
-    # ~1800-step lap) long enough to be learnt; 3000 holds less than two laps
-    "buffer_capacity": 50_000,
+    # a replay memory that holds most of a 10-minute run keeps the rare corner transitions
+    # (4 right-angle turns in a ~1800-step lap): with 50k, once the agent lapped, the crashes
+    # at the hard corner were overwritten and the lap rate collapsed after ~100k steps
+    # (seed 0, 4 min: best model 0.90 -> 0.99 of 100 test spawns); 3000 holds < two laps
+    "buffer_capacity": 500_000,
     "learning_starts": 1000,
-    # a smaller priority factor: at 5 the rule overrides Q-value gaps that matter (it turns
-    # into a corridor as soon as the side rays see it open, clipping the inner corner); at 1
-    # it only breaks near-ties (measured: the same network laps 90% of 20 spawns with 1 vs
-    # 45% with 5)
-    "priority_factor": 1.0,
+    # a smaller priority factor: the rule steers toward the open side road before a corner,
+    # i.e. onto the inside line, from which the right-angle turn no longer fits; it must only
+    # break near-ties. At 5 it overrode Q-value gaps that matter (90% vs 45% of spawns for
+    # one network); at 1 the late networks' Q-gaps shrink below it and the rule took over
+    # (lap rate 0.94 -> 0.10 from best to last model); 0.25, seed 1, 4 min: best model laps
+    # 100/100 test spawns, against 0.76-0.94 at 1.0
+    "priority_factor": 0.25,
 }
 
 

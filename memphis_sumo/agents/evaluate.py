@@ -3,6 +3,10 @@
 An episode ends on a crash, on the env's time limit, or as soon as `info["lap_completed"]`
 turns true (a finished lap is the goal, so evaluation stops there whatever the env's own
 end-on-lap setting). Episode k is reset with seed `seed + k`: random spawns, reproducible.
+
+`evaluate_policy` runs the episodes one after another in a single env; `evaluate_batched` runs
+them side by side in the batched track env (one forward pass for all cars per step), with the
+same spawns and the same per-episode results (tests check it), at a fraction of the cost.
 """
 
 from __future__ import annotations
@@ -101,6 +105,86 @@ def evaluate_policy(
     for k in tqdm(range(episodes), desc="evaluate", unit="ep", disable=not progress_bar):
         results.append(run_episode(policy, env, seed + k))
     return results
+
+
+def evaluate_batched(
+    policy: Policy, envs: gym.vector.VectorEnv, episodes: int, seed: int = 10_000
+) -> list[EpisodeResult]:
+    """`evaluate_policy`'s episodes, `envs.num_envs` at a time, in a `MemphisTrackVectorEnv`.
+
+    Car i of a round starts where the single env would spawn for seed `seed + k`
+    (`seeded_spawn_poses_m`); a car whose episode has ended keeps being stepped (the vector
+    env resets it) but its results are frozen, and the round lasts until every car is done.
+    """
+    n = envs.num_envs
+    results: list[EpisodeResult] = []
+    for first in range(0, episodes, n):
+        seeds = [seed + k for k in range(first, min(first + n, episodes))]
+        poses = seeded_spawn_poses_m(envs, seeds + [seeds[-1]] * (n - len(seeds)))
+        obs, info = envs.reset(options={"poses_m": poses})
+        reward = np.zeros(n)
+        steps = np.zeros(n, dtype=np.int64)
+        lap = np.zeros(n, dtype=bool)
+        crashed = np.zeros(n, dtype=bool)
+        progress = np.zeros(n)
+        distance = np.zeros(n)
+        active = np.arange(n) < len(seeds)
+        while active.any():
+            obs, rewards, terminated, truncated, info = envs.step(policy.act(obs))
+            reward[active] += rewards[active]
+            steps[active] += 1
+            lap[active] |= np.asarray(info["lap_completed"], dtype=bool)[active]
+            ended = active & terminated
+            crashed[ended] = np.asarray(info["collision"], dtype=bool)[ended]
+            done = active & (terminated | truncated | lap)
+            progress[done] = np.asarray(info["progress"], dtype=np.float64)[done]
+            distance[done] = np.asarray(info["distance_m"], dtype=np.float64)[done]
+            active &= ~done
+        for i, s in enumerate(seeds):
+            results.append(
+                EpisodeResult(
+                    seed=s,
+                    reward=float(reward[i]),
+                    steps=int(steps[i]),
+                    lap_completed=bool(lap[i]),
+                    crashed=bool(crashed[i]),
+                    progress=float(progress[i]),
+                    distance_m=float(distance[i]),
+                )
+            )
+    return results
+
+
+def batched_twin(env: gym.Env, num_envs: int) -> gym.vector.VectorEnv | None:
+    """A `MemphisTrackVectorEnv` of `num_envs` cars with `env`'s config and track, or None when
+    `env` is not the plain track env (a traffic env's cars share one traffic: no twin)."""
+    from memphis_sumo.envs.track_env import MemphisTrackEnv
+    from memphis_sumo.envs.vector_env import MemphisTrackVectorEnv
+
+    base = env.unwrapped
+    if type(base) is not MemphisTrackEnv or num_envs < 1:
+        return None
+    return MemphisTrackVectorEnv(num_envs, config=base.config, track=base.track)
+
+
+def seeded_spawn_poses_m(envs: gym.vector.VectorEnv, seeds: list[int]) -> np.ndarray:
+    """(len(seeds), 3) poses: where `MemphisTrackEnv.reset(seed=s)` spawns, for each s.
+
+    That reset reseeds the env's `np_random` with s and takes the first of the SPAWN_BATCH
+    poses it draws from the circuit (the circuit's start pose without random spawns).
+    """
+    from gymnasium.utils import seeding
+
+    from memphis_sumo.envs.track_env import SPAWN_BATCH
+
+    base = envs.unwrapped
+    random_spawn = bool(base.config.random_spawn)
+    poses = []
+    for s in seeds:
+        rng, _ = seeding.np_random(s)
+        drawn = base.world.spawn_poses_m(SPAWN_BATCH if random_spawn else 1, rng, random_spawn)
+        poses.append(drawn[0])
+    return np.asarray(poses, dtype=np.float64)
 
 
 def summarise(results: list[EpisodeResult]) -> dict[str, Any]:

@@ -76,6 +76,10 @@ class NumpyActor:
     arithmetic; numpy does the same 7x64x64x3 forward pass in a few microseconds. The views
     share memory with the parameters, so in-place optimizer steps and `load_state_dict` are
     seen immediately (tests check it matches `QNetwork.forward`).
+
+    Row-invariant: each layer is an `einsum` (numpy's own loop, not BLAS, whose kernels round
+    differently for different batch sizes), so a row's Q-values are bit-identical whatever
+    else is in the batch; batched and one-at-a-time greedy evaluation act identically.
     """
 
     def __init__(self, net: QNetwork) -> None:
@@ -90,7 +94,8 @@ class NumpyActor:
             x = np.log1p(x * np.float32(LOG_SCALE)) * np.float32(1.0 / math.log1p(LOG_SCALE))
         last = len(self.weights) - 1
         for i, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
-            x = x @ w.T + b
+            x = np.einsum("bi,oi->bo", x, w)
+            x += b
             if i < last:
                 np.maximum(x, 0.0, out=x)
         return x

@@ -47,7 +47,14 @@ from memphis_sumo.agents.checkpoint import (
     model_payload,
     save_checkpoint,
 )
-from memphis_sumo.agents.evaluate import evaluate_policy, score, summarise
+from memphis_sumo.agents.evaluate import (
+    EpisodeResult,
+    batched_twin,
+    evaluate_batched,
+    evaluate_policy,
+    score,
+    summarise,
+)
 from memphis_sumo.agents.networks import NumpyActor, QNetwork
 from memphis_sumo.agents.priority import priority_actions
 from memphis_sumo.atomic import atomic_write_bytes
@@ -70,6 +77,8 @@ CSV_FIELDS = (
     "elapsed_s",
 )
 
+EVAL_BATCH = 100  # most cars per batched evaluation round (more episodes: several rounds)
+
 EnvFactory = Callable[[], gym.Env]
 VecFactory = Callable[[int], gym.vector.VectorEnv]
 
@@ -84,10 +93,12 @@ class TrainConfig:
     max_minutes: float | None = None  # wall-clock budget (includes periodic evaluation)
     max_env_steps: int | None = None  # env-step budget (stops at the first step past it)
     num_envs: int = 1
-    eval_every_steps: int = (
-        10_000  # greedy evaluation for best.pt every N env steps (and at the end)
-    )
+    eval_every_steps: int = 5_000  # greedy evaluation for best.pt every N env steps, and at the end
     eval_episodes: int = 20
+    # a periodic evaluation that beats best.pt's score is extended by this many episodes (the
+    # seeds after the first eval_episodes'), and only its score on all of them can replace
+    # best.pt: the best of many short evaluations is an optimistic pick (0 = off)
+    confirm_episodes: int = 200
     eval_seed: int = 10_000  # evaluation episode k uses seed eval_seed + k
     scenario: str | None = None  # scenario file the env came from (recorded only)
     env_id: str = "MemphisTrack-v0"
@@ -96,8 +107,12 @@ class TrainConfig:
 
     def validate(self) -> None:
         self.agent.validate()
-        if self.episodes < 1 or self.num_envs < 1 or self.eval_episodes < 0:
-            raise ValueError("episodes and num_envs must be >= 1, eval_episodes >= 0")
+        if (
+            self.episodes < 1
+            or self.num_envs < 1
+            or min(self.eval_episodes, self.confirm_episodes) < 0
+        ):
+            raise ValueError("episodes and num_envs must be >= 1, eval and confirm episodes >= 0")
         if self.eval_every_steps < 1:
             raise ValueError(f"eval_every_steps: expected >= 1, got {self.eval_every_steps}")
         if self.max_minutes is not None and self.max_minutes <= 0:
@@ -151,6 +166,8 @@ def train(
     if str(getattr(mode, "value", mode)) != gym.vector.AutoresetMode.NEXT_STEP.value:
         raise UserError(f"vector env autoreset mode {mode!r}: expected next-step autoreset")
     eval_env = (make_eval_env or make_env)()
+    # the same evaluation, all episodes side by side, where the eval env is the plain track env
+    eval_vecs: dict[int, gym.vector.VectorEnv | None] = {}  # by number of cars; None: no twin
     obs_size = int(np.prod(envs.single_observation_space.shape))
     n_actions = int(envs.single_action_space.n)
 
@@ -211,25 +228,44 @@ def train(
         }
         save_checkpoint(out_dir / "last.pt", payload)
 
+    def run_evaluation(policy, episodes: int, first_seed: int) -> list[EpisodeResult]:
+        cars = min(episodes, EVAL_BATCH)
+        if cars not in eval_vecs:
+            eval_vecs[cars] = batched_twin(eval_env, cars)
+        vec = eval_vecs[cars]
+        if vec is None:  # e.g. a traffic env: one episode after another
+            return evaluate_policy(policy, eval_env, episodes, first_seed)
+        return evaluate_batched(policy, vec, episodes, first_seed)
+
     def evaluate_and_keep_best() -> None:
         nonlocal best_score
         if config.eval_episodes == 0:
             return
-        summary = summarise(
-            evaluate_policy(
-                _acting_policy(q_net, cfg), eval_env, config.eval_episodes, config.eval_seed
-            )
-        )
-        now = score(summary)
+        policy = _acting_policy(q_net, cfg)
+        results = run_evaluation(policy, config.eval_episodes, config.eval_seed)
+        summary = summarise(results)
         writer.add_scalar("eval/lap_completion_rate", summary["lap_completion_rate"], global_step)
         writer.add_scalar("eval/mean_progress", summary["mean_progress"], global_step)
         writer.add_scalar("eval/mean_reward", summary["mean_reward"], global_step)
-        if now > best_score or not (out_dir / "best.pt").exists():
+        has_best = (out_dir / "best.pt").exists()
+        if config.confirm_episodes > 0 and (score(summary) > best_score or not has_best):
+            # a candidate for best.pt: the best of many 20-episode scores is an optimistic
+            # estimate, so it must hold up on more (fresh) episodes before it replaces the best
+            results += run_evaluation(
+                policy, config.confirm_episodes, config.eval_seed + config.eval_episodes
+            )
+            summary = summarise(results)
+            writer.add_scalar(
+                "eval/confirmed_lap_completion_rate", summary["lap_completion_rate"], global_step
+            )
+        now = score(summary)
+        if now > best_score or not has_best:
             best_score = max(best_score, now)
             payload = model_payload(cfg, None if cfg.algo == "priority" else q_net, obs_size)
             payload["train_config"] = to_dict(config)
             payload["eval"] = {k: v for k, v in summary.items() if k != "per_episode"}
             payload["eval"]["episode"] = episode
+            payload["eval"]["global_step"] = global_step
             save_checkpoint(out_dir / "best.pt", payload)
 
     # ---- per-env episode accumulators ------------------------------------------------------
@@ -403,6 +439,9 @@ def train(
     writer.close()
     envs.close()
     eval_env.close()
+    for vec in eval_vecs.values():
+        if vec is not None:
+            vec.close()
     log.info(
         "trained %s for %d episodes, %d steps, %.1f s", cfg.algo, episode, global_step, elapsed
     )

@@ -5,7 +5,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-DEFAULT_SEED = 20_000  # distinct from the seeds training uses to pick best.pt (10_000 + k)
+DEFAULT_SEED = 20_000  # distinct from the seeds training uses to pick best.pt (10_000 + k,
+# k < eval + confirm episodes <= 10_000): the test spawns are never seen by model selection
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:

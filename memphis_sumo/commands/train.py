@@ -77,14 +77,24 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--eval-every",
         type=int,
-        default=15_000,
-        help="greedy evaluation for best.pt every N env steps, and at the end (default: 15000)",
+        default=5_000,
+        help="greedy evaluation for best.pt every N env steps, and at the end; on the track "
+        "the episodes run side by side in the batched env, so this is cheap (default: 5000)",
     )
     p.add_argument(
         "--eval-episodes",
         type=int,
         default=20,
-        help="episodes per periodic evaluation (default: 20)",
+        help="episodes per periodic evaluation, seeds 10000 + k (default: 20)",
+    )
+    p.add_argument(
+        "--confirm-episodes",
+        type=int,
+        default=200,
+        help="an evaluation that beats best.pt is re-run on this many more episodes (the "
+        "seeds after --eval-episodes') and replaces best.pt only if it still beats it on all "
+        "of them: the best of many short evaluations is an optimistic pick; 0 = off "
+        "(default: 200)",
     )
     p.add_argument("--threads", type=int, default=1, help="torch CPU threads (default: 1)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -106,8 +116,17 @@ def run(args: argparse.Namespace) -> int:
             )
     if args.max_minutes is not None and args.max_minutes <= 0:
         raise UserError(f"--max-minutes: expected a positive number, got {args.max_minutes}")
-    if args.eval_episodes < 0:
-        raise UserError(f"--eval-episodes: expected an integer >= 0, got {args.eval_episodes}")
+    for name in ("eval_episodes", "confirm_episodes"):
+        if getattr(args, name) < 0:
+            raise UserError(
+                f"--{name.replace('_', '-')}: expected an integer >= 0, got {getattr(args, name)}"
+            )
+    if args.eval_episodes + args.confirm_episodes > 10_000:
+        raise UserError(
+            "--eval-episodes + --confirm-episodes: expected at most 10000 (model selection uses "
+            f"seeds 10000 + k, `evaluate` seeds from 20000), got "
+            f"{args.eval_episodes + args.confirm_episodes}"
+        )
     out = args.out if args.out is not None else Path("runs") / f"{args.algo}-{args.seed}"
     overrides: dict = {"random_spawn": True}
     if args.max_episode_steps is not None:
@@ -122,6 +141,7 @@ def run(args: argparse.Namespace) -> int:
         num_envs=args.num_envs,
         eval_every_steps=args.eval_every,
         eval_episodes=args.eval_episodes,
+        confirm_episodes=args.confirm_episodes,
         scenario=None if args.scenario is None else str(args.scenario),
         env_options=overrides,
         torch_threads=args.threads,
