@@ -310,6 +310,12 @@ def _markdown(config: CompareConfig, rows, best_name: str, episode, outcome: str
         for r in rows
         if r["first_lap_minutes"]
     )
+    if config.max_episode_steps and all(m is None for r in rows for m in r["first_lap_minutes"]):
+        first_laps += (
+            f"\n\n(None can: training episodes are cut at {config.max_episode_steps} steps, "
+            "fewer than one lap takes at the default speed, ~1800 steps on the campus loop; the "
+            "greedy lap completion below is the lap measure.)"
+        )
     lap_rates = "\n".join(
         f"- {r['algo']}: " + ", ".join(f"{x:.0%}" for x in r["per_seed_lap_rate"])
         for r in rows
