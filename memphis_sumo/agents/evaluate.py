@@ -170,20 +170,20 @@ def batched_twin(env: gym.Env, num_envs: int) -> gym.vector.VectorEnv | None:
 def seeded_spawn_poses_m(envs: gym.vector.VectorEnv, seeds: list[int]) -> np.ndarray:
     """(len(seeds), 3) poses: where `MemphisTrackEnv.reset(seed=s)` spawns, for each s.
 
-    That reset reseeds the env's `np_random` with s and takes the first of the SPAWN_BATCH
-    poses it draws from the circuit (the circuit's start pose without random spawns).
+    That reset reseeds the env's `np_random` with s, empties its spawn pool and takes the
+    pool's first pose.
     """
     from gymnasium.utils import seeding
 
     from memphis_sumo.envs.track_env import SPAWN_BATCH
+    from memphis_sumo.sim.world import SpawnPool
 
     base = envs.unwrapped
     random_spawn = bool(base.config.random_spawn)
     poses = []
     for s in seeds:
         rng, _ = seeding.np_random(s)
-        drawn = base.world.spawn_poses_m(SPAWN_BATCH if random_spawn else 1, rng, random_spawn)
-        poses.append(drawn[0])
+        poses.append(SpawnPool(base.world, SPAWN_BATCH).take(1, rng, random_spawn)[0])
     return np.asarray(poses, dtype=np.float64)
 
 

@@ -34,7 +34,7 @@ from memphis_sumo.envs.actions import N_ACTIONS, STRAIGHT
 from memphis_sumo.errors import UserError
 from memphis_sumo.sim import batch
 from memphis_sumo.sim.rays import EMPTY_OBSTACLES
-from memphis_sumo.sim.world import CarParams, CarWorld
+from memphis_sumo.sim.world import CarParams, CarWorld, SpawnPool
 from memphis_sumo.track import RasteriseConfig
 
 
@@ -169,8 +169,7 @@ class MemphisTrackEnv(gymnasium.Env):
         self.lap_completed = False
         self._renderer = None
         self.trail_px: list[tuple[float, float]] = []
-        self._spawn_pool: np.ndarray | None = None
-        self._spawn_next = 0
+        self._spawns = SpawnPool(self.world, SPAWN_BATCH)
 
     # -- gymnasium API --------------------------------------------------------------------------
     def reset(
@@ -181,11 +180,11 @@ class MemphisTrackEnv(gymnasium.Env):
         super().reset(seed=seed)
         options = options or {}
         if seed is not None:
-            self._spawn_pool = None
+            self._spawns.clear()
         if "pose_m" in options:
             pose = np.asarray(options["pose_m"], dtype=np.float64).reshape(1, 3)
         else:
-            pose = self._next_spawn()
+            pose = self._spawns.take(1, self.np_random, self.config.random_spawn)
         self.world.place(0, pose)
         self.lap_completed = False
         self._on_reset(options)
@@ -197,19 +196,6 @@ class MemphisTrackEnv(gymnasium.Env):
         if self.render_mode == "human":
             self.render()
         return obs, info
-
-    def _next_spawn(self) -> np.ndarray:
-        """The next spawn pose (1, 3). Poses are drawn from `np_random` SPAWN_BATCH at a time
-        (drawing costs tens of microseconds per call, whatever the count); reseeding refills
-        the batch, so the same seed still gives the same episodes."""
-        if self._spawn_pool is None or self._spawn_next >= len(self._spawn_pool):
-            n = SPAWN_BATCH if self.config.random_spawn else 1
-            self._spawn_pool = self.world.spawn_poses_m(n, self.np_random, self.config.random_spawn)
-            self._spawn_next = 0
-        if not self.config.random_spawn:
-            return self._spawn_pool[:1]
-        self._spawn_next += 1
-        return self._spawn_pool[self._spawn_next - 1 : self._spawn_next]
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         a = int(action)

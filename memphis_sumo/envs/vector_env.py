@@ -27,7 +27,7 @@ from memphis_sumo.envs.track_env import TrackEnvConfig, load_track, obs_space, r
 from memphis_sumo.errors import UserError
 from memphis_sumo.sim import batch
 from memphis_sumo.sim.rays import EMPTY_OBSTACLES
-from memphis_sumo.sim.world import CarWorld
+from memphis_sumo.sim.world import CarWorld, SpawnPool
 
 SPAWN_POOL = 4096  # spawn poses drawn at a time
 
@@ -92,8 +92,7 @@ class MemphisTrackVectorEnv(VectorEnv):
         self._autoreset = np.zeros(self.num_envs, dtype=bool)
         self._true = np.ones(self.num_envs, dtype=bool)
         self._renderer = None
-        self._spawn_pool: np.ndarray | None = None
-        self._spawn_next = 0
+        self._spawns = SpawnPool(self.world, SPAWN_POOL)
 
     # -- gymnasium API --------------------------------------------------------------------------
     def reset(
@@ -105,7 +104,7 @@ class MemphisTrackVectorEnv(VectorEnv):
             seed = int(np.random.SeedSequence(list(seed)).generate_state(1)[0])
         super().reset(seed=seed)
         if seed is not None:
-            self._spawn_pool = None
+            self._spawns.clear()
         which = np.ones(self.num_envs, dtype=bool)
         if options and "reset_mask" in options:
             which = np.asarray(options["reset_mask"], dtype=bool)
@@ -184,17 +183,11 @@ class MemphisTrackVectorEnv(VectorEnv):
         return EMPTY_OBSTACLES
 
     def _respawn(self, idx: np.ndarray) -> None:
-        """Place cars `idx` at the next spawn poses. Poses are drawn SPAWN_POOL at a time (a
-        draw costs tens of microseconds whatever its size, and autoreset respawns a few cars
-        every step); reseeding empties the pool, so the same seed gives the same episodes."""
+        """Place cars `idx` at the next spawn poses (autoreset respawns a few cars every step:
+        the pool draws them SPAWN_POOL at a time)."""
         if idx.size == 0:
             return
-        if self._spawn_pool is None or self._spawn_next + idx.size > len(self._spawn_pool):
-            n = max(SPAWN_POOL, idx.size)
-            self._spawn_pool = self.world.spawn_poses_m(n, self.np_random, self.config.random_spawn)
-            self._spawn_next = 0
-        poses = self._spawn_pool[self._spawn_next : self._spawn_next + idx.size]
-        self._spawn_next += idx.size
+        poses = self._spawns.take(idx.size, self.np_random, self.config.random_spawn)
         self.world.place(idx, poses)
         self.lap_completed[idx] = False
 

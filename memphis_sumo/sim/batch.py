@@ -19,6 +19,7 @@ import numba
 import numpy as np
 
 from memphis_sumo.sim.collision import footprint_hits_mask, rect_hits_obstacle
+from memphis_sumo.sim.cone import sector_of_angle
 from memphis_sumo.sim.kinematics import STEER_SIGN, advance
 from memphis_sumo.sim.rays import clip_by_obstacles, trace_rays
 from memphis_sumo.track.circuit import progress_kernel
@@ -87,7 +88,6 @@ def _step_range(
     sector = np.empty(m, np.int64)
     dist = np.empty(m)
     n_sectors = table.shape[0]
-    sectors_per_rad = n_sectors / (2.0 * math.pi)
     for i in range(lo, hi):
         x, y, h = advance(
             state[i, X], state[i, Y], state[i, H], STEER_SIGN[actions[i]], step_px, yaw_step
@@ -119,10 +119,8 @@ def _step_range(
             oy[k] = sy
             dx[k] = ch * cos_a[j] - sh * sin_a[j]
             dy[k] = -(sh * cos_a[j] + ch * sin_a[j])
-            # the cone-map slice of pixel angle atan2(dy, dx) = -(h + angle_j), in [0, 2 pi)
-            a = -(h + angles[j])
-            a -= 2.0 * math.pi * math.floor(a / (2.0 * math.pi))
-            sector[k] = min(int(a * sectors_per_rad), n_sectors - 1)
+            # the cone-map slice of the ray's pixel angle atan2(dy, dx) = -(h + angle_j)
+            sector[k] = sector_of_angle(-(h + angles[j]), n_sectors)
         # progress along the circuit: signed arc-length change, wrapped at the start line
         s_new, seg = progress_kernel(
             centre_x_px, centre_y_px, cum_s_px, x, y, istate[i, SEG], window

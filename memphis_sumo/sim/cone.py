@@ -51,13 +51,24 @@ class ConeMap:
 
 
 @numba.njit(cache=True, inline="always")
-def sector_of(dx: float, dy: float, sectors: int) -> int:
-    """Direction slice of pixel-space direction (dx, dy): angle atan2(dy, dx) in [0, 2 pi)."""
-    a = math.atan2(dy, dx)
-    if a < 0.0:
-        a += _TWO_PI
+def sector_of_angle(a: float, sectors: int) -> int:
+    """Direction slice of pixel-space angle `a` (radians, any turn: wrapped to [0, 2 pi))."""
+    a -= _TWO_PI * math.floor(a / _TWO_PI)
     s = int(a * (sectors / _TWO_PI))
     return s if s < sectors else sectors - 1
+
+
+@numba.njit(cache=True, inline="always")
+def sector_of(dx: float, dy: float, sectors: int) -> int:
+    """Direction slice of pixel-space direction (dx, dy): angle atan2(dy, dx)."""
+    return sector_of_angle(math.atan2(dy, dx), sectors)
+
+
+@numba.njit(cache=True, inline="always")
+def cone_value(block_index: np.ndarray, table: np.ndarray, sector: int, r: int, c: int) -> int:
+    """The stored value at pixel (r, c) inside the raster: 0 if blocked, else step_px + 1."""
+    blk = block_index[r >> BLOCK_SHIFT, c >> BLOCK_SHIFT]
+    return 0 if blk < 0 else int(table[sector, blk, r & (BLOCK - 1), c & (BLOCK - 1)])
 
 
 @numba.njit(cache=True)

@@ -14,7 +14,7 @@ import math
 import numba
 import numpy as np
 
-from memphis_sumo.sim.cone import BLOCK, BLOCK_SHIFT, ConeMap, build_cone_map, sector_of
+from memphis_sumo.sim.cone import BLOCK, ConeMap, build_cone_map, cone_value, sector_of
 from memphis_sumo.sim.distance import distance_field
 
 # A free pixel with field value d (centre to nearest blocked centre) has no blocked pixel within
@@ -86,7 +86,6 @@ def safe_at(safe: np.ndarray, r: int, c: int) -> float:
     return safe[r, c]
 
 
-BLOCK_MASK = BLOCK - 1
 LANES = 16  # rays traced side by side, so the CPU overlaps their dependency chains
 
 
@@ -95,8 +94,7 @@ def _blocked(block_index: np.ndarray, table: np.ndarray, sector: int, r: int, c:
     """Whether pixel (r, c) is blocked (or outside the raster), read off the cone map."""
     if r < 0 or c < 0 or r >= block_index.shape[0] * BLOCK or c >= block_index.shape[1] * BLOCK:
         return True
-    blk = block_index[r >> BLOCK_SHIFT, c >> BLOCK_SHIFT]
-    return blk < 0 or table[sector, blk, r & BLOCK_MASK, c & BLOCK_MASK] == 0
+    return cone_value(block_index, table, sector, r, c) == 0
 
 
 @numba.njit(cache=True)
@@ -163,8 +161,7 @@ def trace_rays(
             else:
                 c = int(px)
                 r = int(py)
-                blk = block_index[r >> BLOCK_SHIFT, c >> BLOCK_SHIFT]
-                v = 0 if blk < 0 else int(table[sector[k], blk, r & BLOCK_MASK, c & BLOCK_MASK])
+                v = cone_value(block_index, table, sector[k], r, c)
                 if v == 0:  # entered a blocked pixel
                     done = True
                 else:

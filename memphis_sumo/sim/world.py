@@ -180,6 +180,31 @@ class CarWorld:
         return self.obs.astype(np.float64) * self.params.max_range_px
 
 
+class SpawnPool:
+    """Spawn poses on a world's circuit, drawn `size` at a time from the caller's RNG (a draw
+    costs tens of microseconds whatever its size). `clear()` after reseeding the RNG, so the same
+    seed gives the same spawns. Without random spawns every pose is the circuit's start."""
+
+    def __init__(self, world: CarWorld, size: int) -> None:
+        self.world = world
+        self.size = size
+        self._poses: np.ndarray | None = None
+        self._next = 0
+
+    def clear(self) -> None:
+        self._poses = None
+
+    def take(self, n: int, rng: np.random.Generator, random: bool) -> np.ndarray:
+        """The next n poses (n, 3): x_m, y_m, heading_rad."""
+        if not random:
+            return self.world.spawn_poses_m(n, rng, False)
+        if self._poses is None or self._next + n > len(self._poses):
+            self._poses = self.world.spawn_poses_m(max(self.size, n), rng, True)
+            self._next = 0
+        self._next += n
+        return self._poses[self._next - n : self._next]
+
+
 @numba.njit(cache=True)
 def _place_cars(idx, col, row, heading, centre_x_px, centre_y_px, cum_s_px, state, istate):
     """Put cars idx[k] at (col[k], row[k], heading[k]) px with fresh counters and a first
