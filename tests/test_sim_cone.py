@@ -16,9 +16,7 @@ from memphis_sumo.sim.cone import BLOCK, CAP_PX, build_cone_map, sector_of
 
 def cone_step(cone, r: int, c: int, dx: float, dy: float) -> int:
     """The stored step (px) at pixel (r, c) for direction (dx, dy); -1 for a blocked pixel."""
-    b = cone.block_index[r // BLOCK, c // BLOCK]
-    if b < 0:
-        return -1
+    b = cone.block_index[r // BLOCK + 1, c // BLOCK + 1]
     return int(cone.table[sector_of(dx, dy, cone.sectors), b, r % BLOCK, c % BLOCK]) - 1
 
 
@@ -51,7 +49,10 @@ def test_blocked_pixels_and_empty_blocks_read_blocked():
     mask = np.zeros((40, 40), bool)
     mask[3:9, 2:30] = True
     cone = build_cone_map(mask)
-    assert cone.block_index[4, 4] == -1  # rows 32..39 hold no drivable pixel
+    zero = cone.layout.n_blocks  # the shared all-zero block
+    assert cone.block_index[4 + 1, 4 + 1] == zero  # rows 32..39 hold no drivable pixel
+    assert cone.block_index[0, 0] == zero  # the ring around the raster
+    assert not cone.table[:, zero].any()
     assert cone_step(cone, 2, 5, 1.0, 0.0) == -1
     assert cone_step(cone, 5, 1, 1.0, 0.0) == -1
     assert cone_step(cone, 5, 5, 1.0, 0.0) >= 0

@@ -33,26 +33,71 @@ SPAWN_POOL = 4096  # spawn poses drawn at a time
 
 
 @numba.njit(cache=True)
+def _prepare_actions(actions, autoreset, out) -> int:
+    """out = actions, with STRAIGHT (the do-nothing step) for cars being respawned; returns the
+    index of the first action outside 0..N_ACTIONS-1, or -1."""
+    for i in range(actions.shape[0]):
+        a = actions[i]
+        if a < 0 or a >= N_ACTIONS:
+            return i
+        out[i] = STRAIGHT if autoreset[i] else a
+    return -1
+
+
+@numba.njit(cache=True)
 def _finish_step(
-    state, istate, reward, resetting, end_on_lap, max_steps, steps, lap_completed,
-    terminated, truncated, rewards,
+    state, istate, reward, autoreset, end_on_lap, max_steps, steps, lap_completed, terminated,
+    truncated, rewards,
 ):  # fmt: skip
-    """Per car after the kernel: step counts, lap flags, terminated / truncated and rewards;
-    a car that was just respawned (`resetting`) reports reward 0 and neither flag."""
+    """Per car after the kernel: step counts, lap flags, terminated / truncated and rewards; a
+    car that was just respawned (`autoreset`) reports reward 0 and neither flag. Sets
+    `autoreset` for the next step."""
     for i in range(state.shape[0]):
-        if resetting[i]:
+        if autoreset[i]:
             steps[i] = 0
-            terminated[i] = False
-            truncated[i] = False
+            term = False
+            trunc = False
             rewards[i] = 0.0
-            continue
-        steps[i] += 1
-        if state[i, batch.PROGRESS] >= 1.0:
-            lap_completed[i] = True
-        term = istate[i, batch.CTYPE] != batch.COLLISION_NONE or (end_on_lap and lap_completed[i])
+        else:
+            steps[i] += 1
+            if state[i, batch.PROGRESS] >= 1.0:
+                lap_completed[i] = True
+            term = istate[i, batch.CTYPE] != batch.COLLISION_NONE or (
+                end_on_lap and lap_completed[i]
+            )
+            trunc = steps[i] >= max_steps and not term
+            rewards[i] = reward[i]
         terminated[i] = term
-        truncated[i] = steps[i] >= max_steps and not term
-        rewards[i] = reward[i]
+        truncated[i] = trunc
+        autoreset[i] = term or trunc
+
+
+@numba.njit(cache=True)
+def _fill_infos(
+    state, istate, steps, lap_completed, m_per_px, x_min_m, y_max_m, reward_step, reward_crash,
+    floats, flags, ints,
+):  # fmt: skip
+    """The info arrays, as rows of `floats`, `flags` and `ints` in the order of INFO_FLOATS,
+    INFO_FLAGS and INFO_INTS (one call instead of a dozen numpy expressions a step)."""
+    for i in range(state.shape[0]):
+        code = istate[i, batch.CTYPE]
+        crashed = code != batch.COLLISION_NONE
+        floats[0, i] = state[i, batch.PROGRESS]
+        floats[1, i] = state[i, batch.DIST] * m_per_px
+        floats[2, i] = x_min_m + state[i, batch.X] * m_per_px
+        floats[3, i] = y_max_m - state[i, batch.Y] * m_per_px
+        floats[4, i] = state[i, batch.H]
+        floats[5, i] = 0.0 if crashed else reward_step
+        floats[6, i] = reward_crash if crashed else 0.0
+        flags[0, i] = lap_completed[i]
+        flags[1, i] = crashed
+        ints[0, i] = code
+        ints[1, i] = steps[i]
+
+
+INFO_FLOATS = ("progress", "distance_m", "x_m", "y_m", "heading_rad", "reward_step", "reward_crash")
+INFO_FLAGS = ("lap_completed", "collision")
+INFO_INTS = ("collision_code", "steps")
 
 
 class MemphisTrackVectorEnv(VectorEnv):
@@ -90,6 +135,7 @@ class MemphisTrackVectorEnv(VectorEnv):
         self.steps = np.zeros(self.num_envs, dtype=np.int64)
         self.lap_completed = np.zeros(self.num_envs, dtype=bool)
         self._autoreset = np.zeros(self.num_envs, dtype=bool)
+        self._actions = np.zeros(self.num_envs, dtype=np.int64)  # this step's, after autoreset
         self._true = np.ones(self.num_envs, dtype=bool)
         self._renderer = None
         self._spawns = SpawnPool(self.world, SPAWN_POOL)
@@ -125,15 +171,13 @@ class MemphisTrackVectorEnv(VectorEnv):
         self, actions: Any
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         acts = np.asarray(actions, dtype=np.int64).reshape(self.num_envs)
-        if acts.size and (acts.min() < 0 or acts.max() >= N_ACTIONS):
+        bad = _prepare_actions(acts, self._autoreset, self._actions)
+        if bad >= 0:
             raise ValueError(f"actions: expected values in 0..{N_ACTIONS - 1}, got {actions!r}")
-        resetting = np.flatnonzero(self._autoreset)
-        if resetting.size:
-            self._respawn(resetting)
-            acts = acts.copy()
-            acts[resetting] = STRAIGHT
-        self.world.step(acts, self._obstacles())
+        if self._autoreset.any():
+            self._respawn(np.flatnonzero(self._autoreset))
         w = self.world
+        w.step(self._actions, self._obstacles())
         terminated = np.empty(self.num_envs, dtype=bool)
         truncated = np.empty(self.num_envs, dtype=bool)
         rewards = np.empty(self.num_envs, dtype=np.float64)
@@ -150,7 +194,6 @@ class MemphisTrackVectorEnv(VectorEnv):
             truncated,
             rewards,
         )
-        self._autoreset = terminated | truncated
         return w.obs.copy(), rewards, terminated, truncated, self._infos()
 
     def render(self) -> tuple[np.ndarray, ...] | None:
@@ -187,8 +230,7 @@ class MemphisTrackVectorEnv(VectorEnv):
         the pool draws them SPAWN_POOL at a time)."""
         if idx.size == 0:
             return
-        poses = self._spawns.take(idx.size, self.np_random, self.config.random_spawn)
-        self.world.place(idx, poses)
+        self._spawns.respawn(idx, self.np_random, self.config.random_spawn)
         self.lap_completed[idx] = False
 
     def _step_subset(self, idx: np.ndarray, actions: np.ndarray) -> None:
@@ -208,23 +250,27 @@ class MemphisTrackVectorEnv(VectorEnv):
 
     def _infos(self) -> dict[str, Any]:
         w = self.world
-        st = w.state
-        code = w.istate[:, batch.CTYPE].copy()
-        crashed = code != batch.COLLISION_NONE
         c = self.config
-        info = {
-            "lap_completed": self.lap_completed.copy(),
-            "progress": st[:, batch.PROGRESS].copy(),
-            "distance_m": st[:, batch.DIST] * w.m_per_px,
-            "x_m": w.x_min_m + st[:, batch.X] * w.m_per_px,
-            "y_m": w.y_max_m - st[:, batch.Y] * w.m_per_px,
-            "heading_rad": st[:, batch.H].copy(),
-            "collision": crashed,
-            "collision_code": code,
-            "steps": self.steps.copy(),
-            "reward_step": np.where(crashed, 0.0, c.reward_step),
-            "reward_crash": np.where(crashed, c.reward_crash, 0.0),
-        }
-        for key in list(info):
-            info[f"_{key}"] = self._true
+        floats = np.empty((len(INFO_FLOATS), self.num_envs), dtype=np.float64)
+        flags = np.empty((len(INFO_FLAGS), self.num_envs), dtype=bool)
+        ints = np.empty((len(INFO_INTS), self.num_envs), dtype=np.int64)
+        _fill_infos(
+            w.state,
+            w.istate,
+            self.steps,
+            self.lap_completed,
+            w.m_per_px,
+            w.x_min_m,
+            w.y_max_m,
+            c.reward_step,
+            c.reward_crash,
+            floats,
+            flags,
+            ints,
+        )
+        info: dict[str, Any] = {}
+        for rows, names in ((floats, INFO_FLOATS), (flags, INFO_FLAGS), (ints, INFO_INTS)):
+            for row, name in zip(rows, names, strict=True):
+                info[name] = row
+                info[f"_{name}"] = self._true
         return info

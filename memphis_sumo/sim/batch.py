@@ -50,10 +50,10 @@ N_PARAMS = 9
 
 @numba.njit(cache=True)
 def _step_range(
-    safe,
-    run,
     block_index,
     table,
+    clear,
+    run,
     centre_x_px,
     centre_y_px,
     cum_s_px,
@@ -101,7 +101,7 @@ def _step_range(
         sh = math.sin(h)
         ctype = COLLISION_NONE
         hit = -1
-        if footprint_hits_mask(safe, run, x, y, ch, -sh, hl, hw):
+        if footprint_hits_mask(block_index, clear, run, x, y, ch, -sh, hl, hw):
             ctype = COLLISION_ROAD
         else:
             hit = rect_hits_obstacle(x, y, h, hl, hw, obstacles)
@@ -143,10 +143,10 @@ def _step_range(
 
 @numba.njit(cache=True)
 def batch_step(
-    safe: np.ndarray,
-    run: np.ndarray,
     block_index: np.ndarray,
     table: np.ndarray,
+    clear: np.ndarray,
+    run: np.ndarray,
     centre_x_px: np.ndarray,
     centre_y_px: np.ndarray,
     cum_s_px: np.ndarray,
@@ -161,18 +161,17 @@ def batch_step(
 ) -> None:
     """Advance every car one step in place; write normalised sensor readings and rewards.
 
-    `safe` (`rays.safe_field(mask)`) and `run` (`collision.free_run(mask)`) are what the
-    footprint test reads, `block_index` and `table` the cone map the rays read
-    (`cone.build_cone_map(mask)`); `centre_x_px`, `centre_y_px` (M,) is the closed circuit centreline in pixels (col, row;
-    last point == first) with `cum_s_px` (M,) its cumulative arc length; `obstacles` (K, 5)
-    the oriented rectangles (shared by all cars); `actions` (N,) int64 in {0 LEFT, 1 RIGHT,
-    2 STRAIGHT}.
+    `block_index`, `table`, `clear` and `run` are a track's `maps.TrackMaps`: the rays read
+    the cone map, the footprint test the clearance and free-run maps. `centre_x_px`,
+    `centre_y_px` (M,) is the closed circuit centreline in pixels (col, row; last point ==
+    first) with `cum_s_px` (M,) its cumulative arc length; `obstacles` (K, 5) the oriented
+    rectangles (shared by all cars); `actions` (N,) int64 in {0 LEFT, 1 RIGHT, 2 STRAIGHT}.
     """
     _step_range(
-        safe,
-        run,
         block_index,
         table,
+        clear,
+        run,
         centre_x_px,
         centre_y_px,
         cum_s_px,
@@ -195,10 +194,10 @@ PARALLEL_MIN_CARS = 256  # below this the thread start-up costs more than it sav
 
 @numba.njit(cache=True, parallel=True)
 def batch_step_parallel(
-    safe,
-    run,
     block_index,
     table,
+    clear,
+    run,
     centre_x_px,
     centre_y_px,
     cum_s_px,
@@ -218,10 +217,10 @@ def batch_step_parallel(
         lo = c * PARALLEL_CHUNK
         hi = min(n, lo + PARALLEL_CHUNK)
         _step_range(
-            safe,
-            run,
             block_index,
             table,
+            clear,
+            run,
             centre_x_px,
             centre_y_px,
             cum_s_px,

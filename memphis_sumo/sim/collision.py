@@ -1,7 +1,8 @@
 """Footprint collision of the car's rectangle: against the mask, and against other vehicles (SAT).
 
-Against the mask: where the distance field cannot clear the rectangle outright, an exact
-row-by-row test reads one entry of a free-run map per pixel row the rectangle spans. Against
+Against the mask: where the clearance map cannot clear the rectangle outright, an exact
+row-by-row test reads one entry of a free-run map per pixel row the rectangle spans. Both maps
+are stored in the sparse blocks of `sim.blocks` (pass `block_index` with them). Against
 oriented rectangles the separating-axis test is exact.
 """
 
@@ -12,7 +13,9 @@ import math
 import numba
 import numpy as np
 
-from memphis_sumo.sim.rays import EMPTY_OBSTACLES, safe_at, safe_field
+from memphis_sumo.sim.blocks import BLOCK, block_layout, block_value, to_blocks
+from memphis_sumo.sim.distance import CLEARANCE_STEPS_PER_PX, clearance_map
+from memphis_sumo.sim.rays import EMPTY_OBSTACLES
 
 
 @numba.njit(cache=True)
@@ -30,31 +33,35 @@ def free_run(mask: np.ndarray) -> np.ndarray:
 
 
 @numba.njit(cache=True, inline="always")
-def _extend(lo: float, hi: float, v: float) -> tuple[float, float]:
-    return min(lo, v), max(hi, v)
-
-
-@numba.njit(cache=True, inline="always")
-def _edge_x_range(lo, hi, xa, ya, xb, yb, y0, y1):
-    """Extend [lo, hi] by where edge (a, b) crosses the strip y0 <= y <= y1 (a included)."""
-    if y0 <= ya <= y1:
-        lo, hi = _extend(lo, hi, xa)
-    if ya != yb:
-        slope = (xb - xa) / (yb - ya)
-        ylo = min(ya, yb)
-        yhi = max(ya, yb)
-        if ylo <= y0 <= yhi:
-            lo, hi = _extend(lo, hi, xa + (y0 - ya) * slope)
-        if ylo <= y1 <= yhi:
-            lo, hi = _extend(lo, hi, xa + (y1 - ya) * slope)
+def _edge_span(lo, hi, edge, y0, y1):
+    """Extend [lo, hi] by the x-range of `edge` (see `_edge`) within the strip y0 <= y <= y1."""
+    y_lo, y_hi, x_at_lo, slope = edge
+    s0 = max(y0, y_lo)
+    s1 = min(y1, y_hi)
+    if s0 <= s1:
+        xa = x_at_lo + (s0 - y_lo) * slope
+        xb = x_at_lo + (s1 - y_lo) * slope
+        lo = min(lo, xa, xb)
+        hi = max(hi, xa, xb)
     return lo, hi
 
 
+@numba.njit(cache=True, inline="always")
+def _edge(xa, ya, xb, yb):
+    """(lower y, upper y, x at the lower y, dx / dy) of an edge; an empty y-range if it is
+    horizontal (its ends lie on the neighbouring edges, which cover them)."""
+    if ya == yb:
+        return math.inf, -math.inf, 0.0, 0.0
+    if ya > yb:
+        xa, ya, xb, yb = xb, yb, xa, ya
+    return ya, yb, xa, (xb - xa) / (yb - ya)
+
+
 @numba.njit(cache=True)
-def _rows_hit(run, x, y, ux, uy, hl, hw) -> bool:
+def _rows_hit(block_index, run, x, y, ux, uy, hl, hw) -> bool:
     """Exact test, row by row: the rectangle's x-extent in each pixel row must be one run of
-    drivable pixels."""
-    rows, cols = run.shape
+    drivable pixels. The extent over a row's strip is that of the edges' parts inside it."""
+    rows, cols = _raster_shape(block_index)
     vx, vy = -uy, ux
     ax, ay = x + hl * ux + hw * vx, y + hl * uy + hw * vy  # the four corners, in order
     bx, by = x + hl * ux - hw * vx, y + hl * uy - hw * vy
@@ -64,20 +71,23 @@ def _rows_hit(run, x, y, ux, uy, hl, hw) -> bool:
     ymax = max(ay, by, cy, dy)
     if ymin < 0.0 or ymax >= rows:
         return True
+    e1 = _edge(ax, ay, bx, by)
+    e2 = _edge(bx, by, cx, cy)
+    e3 = _edge(cx, cy, dx, dy)
+    e4 = _edge(dx, dy, ax, ay)
     for r in range(int(ymin), int(ymax) + 1):
         y0 = max(float(r), ymin)
         y1 = min(r + 1.0, ymax)
-        lo, hi = 1e300, -1e300
-        lo, hi = _edge_x_range(lo, hi, ax, ay, bx, by, y0, y1)
-        lo, hi = _edge_x_range(lo, hi, bx, by, cx, cy, y0, y1)
-        lo, hi = _edge_x_range(lo, hi, cx, cy, dx, dy, y0, y1)
-        lo, hi = _edge_x_range(lo, hi, dx, dy, ax, ay, y0, y1)
+        lo, hi = _edge_span(math.inf, -math.inf, e1, y0, y1)
+        lo, hi = _edge_span(lo, hi, e2, y0, y1)
+        lo, hi = _edge_span(lo, hi, e3, y0, y1)
+        lo, hi = _edge_span(lo, hi, e4, y0, y1)
         if lo < 0.0 or hi >= cols:
             return True
         c = int(lo)
         need = int(hi) - c + 1
         while need > 0:  # runs are capped at 255: a wider rectangle takes several reads
-            got = int(run[r, c])
+            got = int(block_value(block_index, run, r, c))
             if got == 0:
                 return True
             c += min(got, need)
@@ -85,9 +95,16 @@ def _rows_hit(run, x, y, ux, uy, hl, hw) -> bool:
     return False
 
 
+@numba.njit(cache=True, inline="always")
+def _raster_shape(block_index: np.ndarray) -> tuple[int, int]:
+    """Rows and columns of the raster, rounded up to whole blocks (the extra pixels are blocked)."""
+    return (block_index.shape[0] - 2) * BLOCK, (block_index.shape[1] - 2) * BLOCK
+
+
 @numba.njit(cache=True)
 def footprint_hits_mask(
-    safe: np.ndarray,
+    block_index: np.ndarray,
+    clear: np.ndarray,
     run: np.ndarray,
     x: float,
     y: float,
@@ -100,9 +117,11 @@ def footprint_hits_mask(
     space; half length/width px) touches a blocked pixel.
 
     Fast path: the rectangle is cut into slabs across its length, each inside a disc; if the
-    safe field clears every disc, nothing is hit. Otherwise the exact row-by-row test on the
-    free-run map decides. `safe` is `rays.safe_field(mask)`, `run` is `free_run(mask)`.
+    clearance map clears every disc, nothing is hit. Otherwise the exact row-by-row test on the
+    free-run map decides. `clear` and `run` are `clearance_map(mask)` and `free_run(mask)` in
+    the blocks of `block_index` (`blocks.to_blocks`).
     """
+    rows, cols = _raster_shape(block_index)
     n_slabs = max(1, int(math.ceil(hl / max(hw, 1e-9))))
     sl = hl / n_slabs  # half length of a slab
     radius = math.sqrt(sl * sl + hw * hw)
@@ -110,10 +129,10 @@ def footprint_hits_mask(
         ac = -hl + (2 * k + 1) * sl
         px = x + ac * ux
         py = y + ac * uy
-        if px < 0.0 or py < 0.0 or px >= safe.shape[1] or py >= safe.shape[0]:
+        if px < 0.0 or py < 0.0 or px >= cols or py >= rows:
             return True
-        if safe_at(safe, int(py), int(px)) <= radius:
-            return _rows_hit(run, x, y, ux, uy, hl, hw)
+        if block_value(block_index, clear, int(py), int(px)) <= radius * CLEARANCE_STEPS_PER_PX:
+            return _rows_hit(block_index, run, x, y, ux, uy, hl, hw)
     return False
 
 
@@ -164,14 +183,15 @@ def footprint_collision(
     half_length_px: float,
     half_width_px: float,
     *,
-    dist: np.ndarray | None = None,
     obstacles: np.ndarray | None = None,
 ) -> tuple[str | None, int]:
     """('road' | 'vehicle' | None, obstacle index or -1) for one car rectangle."""
     mask = np.asarray(mask, dtype=bool)
-    safe = safe_field(mask, dist)
+    layout = block_layout(mask)
+    clear = to_blocks(layout, clearance_map(mask))
+    run = to_blocks(layout, free_run(mask))
     ux, uy = math.cos(heading), -math.sin(heading)
-    if footprint_hits_mask(safe, free_run(mask), x, y, ux, uy, half_length_px, half_width_px):
+    if footprint_hits_mask(layout.index, clear, run, x, y, ux, uy, half_length_px, half_width_px):
         return "road", -1
     obs = EMPTY_OBSTACLES if obstacles is None else np.asarray(obstacles, np.float64).reshape(-1, 5)
     k = rect_hits_obstacle(x, y, heading, half_length_px, half_width_px, obs)

@@ -12,10 +12,10 @@ with t * d inside the open 2 x 2 square centred on o - cell. The stored value is
 from the origin to the nearest such square that meets the slice, taken over the blocked pixels
 that touch a drivable one (8-neighbourhood): the first blocked pixel a ray enters always does.
 
-Layout: 8 x 8 pixel blocks; `block_index[R, C]` is -1 for a block with no drivable pixel, else
-a row of `table[sectors, n_blocks, 8, 8]` (uint8): 0 for a blocked pixel, else
-min(floor(distance), CAP_PX) + 1. Sector-major, so a ray (one sector) walking within a block
-reads one cache line. With one sector the map is the isotropic distance field.
+Layout: the sparse 8 x 8 blocks of `sim.blocks`; `table[sectors, n_blocks + 1, 8, 8]` (uint8)
+holds 0 for a blocked pixel, else min(floor(distance), CAP_PX) + 1. Sector-major, so a ray (one
+sector) walking within a block reads one cache line. With one sector the map is the isotropic
+distance field.
 """
 
 from __future__ import annotations
@@ -26,10 +26,9 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-from memphis_sumo.sim.distance import distance_field
+from memphis_sumo.sim.blocks import BLOCK, BlockLayout, block_layout, block_of, to_blocks
+from memphis_sumo.sim.distance import SAFE_MARGIN_PX, distance_field
 
-BLOCK_SHIFT = 3
-BLOCK = 1 << BLOCK_SHIFT  # pixels per block side
 CAP_PX = 254  # longest stored step (uint8 holds CAP_PX + 1)
 DEFAULT_SECTORS = 64
 # Above this many drivable pixels the per-sector map costs seconds to build: use one sector
@@ -42,8 +41,12 @@ _TWO_PI = 2.0 * math.pi
 class ConeMap:
     """The arrays the ray kernel reads (see the module docstring)."""
 
-    block_index: np.ndarray  # int32 [ceil(H / 8), ceil(W / 8)]
-    table: np.ndarray  # uint8 [sectors, n_blocks, 8, 8]
+    layout: BlockLayout
+    table: np.ndarray  # uint8 [sectors, n_blocks + 1, 8, 8]
+
+    @property
+    def block_index(self) -> np.ndarray:
+        return self.layout.index
 
     @property
     def sectors(self) -> int:
@@ -66,9 +69,9 @@ def sector_of(dx: float, dy: float, sectors: int) -> int:
 
 @numba.njit(cache=True, inline="always")
 def cone_value(block_index: np.ndarray, table: np.ndarray, sector: int, r: int, c: int) -> int:
-    """The stored value at pixel (r, c) inside the raster: 0 if blocked, else step_px + 1."""
-    blk = block_index[r >> BLOCK_SHIFT, c >> BLOCK_SHIFT]
-    return 0 if blk < 0 else int(table[sector, blk, r & (BLOCK - 1), c & (BLOCK - 1)])
+    """The stored value at pixel (r, c) (within 8 px of the raster): 0 if blocked, else
+    step_px + 1."""
+    return int(table[sector, block_of(block_index, r, c), r & (BLOCK - 1), c & (BLOCK - 1)])
 
 
 @numba.njit(cache=True)
@@ -195,32 +198,12 @@ def _fill_table(
                     table[s, b, pr, pc] = np.uint8(int(best[s]) + 1)
 
 
-def _blocks_with_drivable(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    h, w = mask.shape
-    hb, wb = -(-h // BLOCK), -(-w // BLOCK)
-    padded = np.zeros((hb * BLOCK, wb * BLOCK), dtype=bool)
-    padded[:h, :w] = mask
-    any_free = padded.reshape(hb, BLOCK, wb, BLOCK).any(axis=(1, 3))
-    block_index = np.full((hb, wb), -1, dtype=np.int32)
-    rows, cols = np.nonzero(any_free)
-    block_index[rows, cols] = np.arange(len(rows), dtype=np.int32)
-    return block_index, np.stack([rows, cols])
-
-
-def _isotropic_table(mask: np.ndarray, block_rows, block_cols) -> np.ndarray:
+def _isotropic_table(mask: np.ndarray, layout: BlockLayout) -> np.ndarray:
     """One-sector table from the exact distance field (sphere tracing)."""
-    from memphis_sumo.sim.rays import SAFE_MARGIN_PX
-
-    h, w = mask.shape
-    hb, wb = -(-h // BLOCK), -(-w // BLOCK)
-    safe = np.zeros((hb * BLOCK, wb * BLOCK), dtype=np.float32)
-    safe[:h, :w] = np.maximum(distance_field(mask) - SAFE_MARGIN_PX, 0.0)
+    safe = np.maximum(distance_field(mask) - SAFE_MARGIN_PX, 0.0)
     value = (np.minimum(np.floor(safe), CAP_PX) + 1).astype(np.uint8)
-    free = np.zeros_like(safe, dtype=bool)
-    free[:h, :w] = mask
-    value[~free] = 0
-    blocks = value.reshape(hb, BLOCK, wb, BLOCK).transpose(0, 2, 1, 3)
-    return np.ascontiguousarray(blocks[block_rows, block_cols][None])
+    value[~mask] = 0
+    return to_blocks(layout, value)[None]
 
 
 def build_cone_map(mask: np.ndarray, sectors: int | None = None) -> ConeMap:
@@ -233,9 +216,9 @@ def build_cone_map(mask: np.ndarray, sectors: int | None = None) -> ConeMap:
         sectors = DEFAULT_SECTORS if int(mask.sum()) <= MAX_CONE_PIXELS else 1
     if not 1 <= sectors <= 1024:
         raise ValueError(f"sectors: expected 1..1024, got {sectors}")
-    block_index, (block_rows, block_cols) = _blocks_with_drivable(mask)
+    layout = block_layout(mask)
     if sectors == 1:
-        return ConeMap(block_index, _isotropic_table(mask, block_rows, block_cols))
+        return ConeMap(layout, _isotropic_table(mask, layout))
     h, w = mask.shape
     blocked = np.ones((h + 2, w + 2), dtype=np.bool_)  # outside the raster is blocked
     blocked[1:-1, 1:-1] = ~mask
@@ -246,11 +229,11 @@ def build_cone_map(mask: np.ndarray, sectors: int | None = None) -> ConeMap:
     tile_start = np.searchsorted(tile[order], np.arange(n_tile_r * n_tile_c + 1)).astype(np.int64)
     reach = CAP_PX + 2 + BLOCK  # largest offset from a cell to a boundary pixel gathered for it
     off_dist, off_first, off_count = _offset_table(reach, sectors)
-    table = np.empty((sectors, len(block_rows), BLOCK, BLOCK), dtype=np.uint8)
+    table = np.zeros((sectors, layout.n_blocks + 1, BLOCK, BLOCK), dtype=np.uint8)
     _fill_table(
         blocked,
-        block_rows.astype(np.int64),
-        block_cols.astype(np.int64),
+        layout.rows,
+        layout.cols,
         tile_start,
         rows[order],
         cols[order],
@@ -262,4 +245,4 @@ def build_cone_map(mask: np.ndarray, sectors: int | None = None) -> ConeMap:
         off_count,
         table,
     )
-    return ConeMap(block_index, table)
+    return ConeMap(layout, table)

@@ -1,7 +1,7 @@
 """Exact Euclidean distance field of a drivable mask (Felzenszwalb-Huttenlocher, numba).
 
-The footprint test and the one-sector cone map read this field: a free pixel's value bounds how
-far any point inside it may move without meeting an obstacle pixel. No scipy needed.
+The footprint test (through `clearance_map`) and the one-sector cone map read this field: a free
+pixel's value bounds how far any point inside it may move without meeting an obstacle pixel. No scipy needed.
 """
 
 from __future__ import annotations
@@ -10,6 +10,9 @@ import numba
 import numpy as np
 
 _INF = 1e20
+# A free pixel with field value d (centre to nearest blocked centre) has no blocked pixel within
+# d - sqrt(2) of any point inside it (half a diagonal for the point, half for the blocked square).
+SAFE_MARGIN_PX = 1.4143
 
 
 @numba.njit(cache=True)
@@ -78,3 +81,17 @@ def distance_field(mask: np.ndarray) -> np.ndarray:
     padded[1:-1, 1:-1] = ~mask
     sq = _squared_edt(padded)
     return np.sqrt(sq[1:-1, 1:-1]).astype(np.float32)
+
+
+CLEARANCE_STEPS_PER_PX = 4  # the clearance map's unit is 1/4 px (so it tops out at 63.75 px)
+
+
+def clearance_map(mask: np.ndarray) -> np.ndarray:
+    """uint8[H, W]: how far any point inside a free pixel may move without meeting a blocked
+    pixel (`distance_field - SAFE_MARGIN_PX`), in 1/CLEARANCE_STEPS_PER_PX px rounded down and
+    capped at 255; 0 on blocked pixels."""
+    mask = np.asarray(mask, dtype=bool)
+    safe = np.clip(distance_field(mask) - SAFE_MARGIN_PX, 0.0, None) * CLEARANCE_STEPS_PER_PX
+    out = np.floor(np.minimum(safe, 255.0)).astype(np.uint8)
+    out[~mask] = 0
+    return out

@@ -2,8 +2,8 @@
 
 A ray jumps by the cone map's safe distance for its direction (`sim.cone`) while the way ahead
 is clear, then crosses cells one boundary at a time (exact entry distance into the first
-non-drivable pixel, to 1e-6 px). Obstacles
-(other vehicles, oriented rectangles) are intersected analytically; a ray reads the nearer hit.
+non-drivable pixel, to 1e-6 px). Obstacles (other vehicles, oriented rectangles) are
+intersected analytically; a ray reads the nearer hit.
 Pixel (row r, col c) covers x in [c, c+1), y in [r, r+1); outside the raster is non-drivable.
 """
 
@@ -14,14 +14,13 @@ import math
 import numba
 import numpy as np
 
-from memphis_sumo.sim.cone import BLOCK, ConeMap, build_cone_map, cone_value, sector_of
-from memphis_sumo.sim.distance import distance_field
+from memphis_sumo.sim.blocks import BLOCK, BLOCK_SHIFT, PAD_PX
+from memphis_sumo.sim.cone import ConeMap, build_cone_map, sector_of
 
-# A free pixel with field value d (centre to nearest blocked centre) has no blocked pixel within
-# d - sqrt(2) of any point inside it (half a diagonal for the point, half for the blocked square).
-SAFE_MARGIN_PX = 1.4143
-_EPS = 1e-7
 EMPTY_OBSTACLES = np.zeros((0, 5), dtype=np.float64)
+# Jumps shorter than this cost more than walking their cells (measured: 3 is ~8% faster than 0
+# on the default track's rays; 5 is slower again).
+MIN_JUMP_PX = 3.0
 
 
 @numba.njit(cache=True, inline="always")
@@ -68,33 +67,11 @@ def ray_obb(ox: float, oy: float, dx: float, dy: float, obstacles: np.ndarray, k
     return t0
 
 
-def safe_field(mask: np.ndarray, dist: np.ndarray | None = None) -> np.ndarray:
-    """float32[H, W] the kernels read: free pixels hold how far (px) any point inside them may
-    move without meeting a blocked pixel (`distance_field - SAFE_MARGIN_PX`, floored at 0);
-    blocked pixels hold -1."""
-    mask = np.asarray(mask, dtype=bool)
-    if dist is None:
-        dist = distance_field(mask)
-    out = np.maximum(np.asarray(dist, dtype=np.float32) - np.float32(SAFE_MARGIN_PX), 0)
-    out[~mask] = -1.0
-    return np.ascontiguousarray(out, dtype=np.float32)
-
-
 @numba.njit(cache=True, inline="always")
-def safe_at(safe: np.ndarray, r: int, c: int) -> float:
-    """Safe radius (px) at pixel (r, c) of a `safe_field`, negative if the pixel is blocked."""
-    return safe[r, c]
-
-
-LANES = 16  # rays traced side by side, so the CPU overlaps their dependency chains
-
-
-@numba.njit(cache=True, inline="always")
-def _blocked(block_index: np.ndarray, table: np.ndarray, sector: int, r: int, c: int) -> bool:
-    """Whether pixel (r, c) is blocked (or outside the raster), read off the cone map."""
-    if r < 0 or c < 0 or r >= block_index.shape[0] * BLOCK or c >= block_index.shape[1] * BLOCK:
-        return True
-    return cone_value(block_index, table, sector, r, c) == 0
+def _cell_value(flat: np.ndarray, blocks: np.ndarray, wbp: int, base: int, r: int, c: int) -> int:
+    """Cone value of padded cell (r, c) in one sector (`base`: its offset in the flat table)."""
+    blk = blocks[(r >> BLOCK_SHIFT) * wbp + (c >> BLOCK_SHIFT)]
+    return np.int64(flat[base + blk * (BLOCK * BLOCK) + (r & (BLOCK - 1)) * BLOCK + (c & (BLOCK - 1))])
 
 
 @numba.njit(cache=True)
@@ -113,18 +90,26 @@ def trace_rays(
     to the first blocked pixel, for M rays; `sector[k]` is the ray's direction slice in the
     cone map (`block_index`, `table`: see `sim.cone`).
 
-    Each iteration steps by max(cone step, distance to the current cell's boundary): a long
-    jump where the cone ahead is clear, an exact cell-by-cell walk next to a wall, with no
-    unpredictable branch. A pool of LANES rays advances one iteration each in turn and a
-    finished lane takes the next ray, so the CPU overlaps the rays' dependency chains.
+    A ray jumps by the cone step where it beats both the distance to the cell's boundary and
+    MIN_JUMP_PX; otherwise it walks cell by cell (a grid walk that tracks the next x and y
+    crossings) until it enters a blocked cell or the cone clears such a jump again. The rays advance in passes, one jump (or one
+    walk) each per pass, over a list of the unfinished ones: the steps of a pass are
+    independent, so the CPU overlaps their memory reads. Positions are shifted by PAD_PX so they
+    stay positive (int() is floor), and the zero ring of the block layout ends rays that leave
+    the raster.
     """
-    rows = block_index.shape[0] * BLOCK
-    cols = block_index.shape[1] * BLOCK
+    wbp = block_index.shape[1]
+    limit_x = (block_index.shape[1] - 2) * BLOCK  # the raster, rounded up to whole blocks
+    limit_y = (block_index.shape[0] - 2) * BLOCK
+    plane = table.shape[1] * BLOCK * BLOCK  # cells per sector
+    flat = table.reshape(-1)
+    blocks = block_index.reshape(-1)
     m = ox.shape[0]
-    inv_x = np.empty(m)
-    inv_y = np.empty(m)
-    off_x = np.empty(m)
-    off_y = np.empty(m)
+    ray = np.empty((m, 8))  # per ray, one cache line: x, y, dx, dy, 1/dx, 1/dy, exit x, exit y
+    base = np.empty(m, np.int64)
+    t = np.zeros(m)
+    todo = np.empty(m, np.int64)
+    n = 0
     for k in range(m):
         a = dx[k]
         b = dy[k]
@@ -132,68 +117,80 @@ def trace_rays(
             a = 1e-9
         if abs(b) < 1e-9:
             b = 1e-9
-        inv_x[k] = 1.0 / a
-        inv_y[k] = 1.0 / b
-        off_x[k] = 1.0 if a > 0.0 else 0.0  # which cell wall the ray exits through
-        off_y[k] = 1.0 if b > 0.0 else 0.0
-    lane_ray = np.empty(LANES, np.int64)
-    lane_t = np.zeros(LANES, np.float64)
-    next_ray = 0
-    live = 0
-    for lane in range(LANES):
-        if next_ray < m:
-            lane_ray[lane] = next_ray
-            next_ray += 1
-            live += 1
-        else:
-            lane_ray[lane] = -1
-    while live > 0:
-        for lane in range(LANES):
-            k = lane_ray[lane]
-            if k < 0:
-                continue
-            t = lane_t[lane]
-            px = ox[k] + t * dx[k]
-            py = oy[k] + t * dy[k]
-            done = False
-            if px < 0.0 or py < 0.0 or px >= cols or py >= rows:
-                done = True
-            else:
-                c = int(px)
-                r = int(py)
-                v = cone_value(block_index, table, sector[k], r, c)
-                if v == 0:  # entered a blocked pixel
+        ray[k, 0] = ox[k] + PAD_PX
+        ray[k, 1] = oy[k] + PAD_PX
+        ray[k, 2] = dx[k]
+        ray[k, 3] = dy[k]
+        ray[k, 4] = 1.0 / a
+        ray[k, 5] = 1.0 / b
+        ray[k, 6] = 1.0 if a > 0.0 else 0.0  # which cell wall the ray exits through
+        ray[k, 7] = 1.0 if b > 0.0 else 0.0
+        base[k] = sector[k] * plane
+        if -PAD_PX <= ox[k] < limit_x and -PAD_PX <= oy[k] < limit_y:  # else 0: outside
+            todo[n] = k
+            n += 1
+    while n > 0:
+        kept = 0
+        for i in range(n):
+            k = todo[i]
+            tk = t[k]
+            bs = base[k]
+            px = ray[k, 0] + tk * ray[k, 2]
+            py = ray[k, 1] + tk * ray[k, 3]
+            c = int(px)
+            r = int(py)
+            v = _cell_value(flat, blocks, wbp, bs, r, c)
+            tx = (c + ray[k, 6] - px) * ray[k, 4]  # ray length to the cell's next x boundary
+            ty = (r + ray[k, 7] - py) * ray[k, 5]
+            done = v == 0  # the ray starts in a blocked pixel
+            if not done:
+                if v - 1 > max(min(tx, ty), MIN_JUMP_PX):
+                    tk += v - 1 + 1e-6
+                else:
+                    tk, done = _walk(flat, blocks, wbp, bs, ray, k, r, c, tk + tx, tk + ty, max_range)
+                if tk >= max_range:
+                    tk = max_range
                     done = True
-                else:
-                    tx = (c + off_x[k] - px) * inv_x[k]
-                    ty = (r + off_y[k] - py) * inv_y[k]
-                    exit_t = min(tx, ty)
-                    if exit_t > v - 1 and abs(tx - ty) < 1e-5:
-                        # leaving through a corner: the nudge below would skip both cells
-                        # beside it, so look at them (one blocked: the ray touches it here)
-                        cs = c + (1 if off_x[k] > 0.0 else -1)
-                        rs = r + (1 if off_y[k] > 0.0 else -1)
-                        if _blocked(block_index, table, sector[k], r, cs) or _blocked(
-                            block_index, table, sector[k], rs, c
-                        ):
-                            t += exit_t
-                            done = True
-                    if not done:
-                        t += max(float(v - 1), exit_t) + 1e-6
-                        if t >= max_range:
-                            t = max_range
-                            done = True
-            if done:
-                out[k] = t
-                lane_t[lane] = 0.0
-                if next_ray < m:
-                    lane_ray[lane] = next_ray
-                    next_ray += 1
-                else:
-                    lane_ray[lane] = -1
-                    live -= 1
-            else:
-                lane_t[lane] = t
+            t[k] = tk
+            todo[kept] = k
+            kept += 0 if done else 1
+        n = kept
+    for k in range(m):
+        out[k] = t[k]
+
+
+@numba.njit(cache=True, inline="always")
+def _walk(flat, blocks, wbp, bs, ray, k, r, c, next_x, next_y, max_range):
+    """Ray k from padded cell (r, c), crossing x and y boundaries at lengths next_x, next_y:
+    (length, True) where it enters a blocked cell (or reaches max_range), else (length, False)
+    one cone jump into the first cell whose cone step is worth a jump (see trace_rays)."""
+    sx = 1 if ray[k, 6] > 0.0 else -1
+    sy = 1 if ray[k, 7] > 0.0 else -1
+    step_x = abs(ray[k, 4])  # ray length per cell crossed in x
+    step_y = abs(ray[k, 5])
+    while True:
+        if abs(next_x - next_y) < 1e-5:
+            # leaving through a corner: one blocked cell beside it and the ray touches it here
+            if (
+                _cell_value(flat, blocks, wbp, bs, r, c + sx) == 0
+                or _cell_value(flat, blocks, wbp, bs, r + sy, c) == 0
+            ):
+                return min(next_x, next_y), True
+        if next_x < next_y:
+            c += sx
+            entry = next_x
+            next_x += step_x
+        else:
+            r += sy
+            entry = next_y
+            next_y += step_y
+        if entry >= max_range:
+            return max_range, True
+        v = _cell_value(flat, blocks, wbp, bs, r, c)
+        if v == 0:
+            return entry, True
+        if v - 1 > max(min(next_x, next_y) - entry, MIN_JUMP_PX):
+            return entry + v - 1 + 1e-6, False
 
 
 @numba.njit(cache=True)

@@ -7,7 +7,6 @@ state layout live in one place. Everything here is in pixels; metres only at the
 
 from __future__ import annotations
 
-import hashlib
 import math
 from dataclasses import dataclass
 
@@ -16,10 +15,8 @@ import numpy as np
 
 from memphis_sumo.errors import UserError
 from memphis_sumo.sim import batch
-from memphis_sumo.sim.collision import free_run
-from memphis_sumo.sim.cone import ConeMap, build_cone_map
-from memphis_sumo.sim.distance import distance_field
-from memphis_sumo.sim.rays import EMPTY_OBSTACLES, safe_field
+from memphis_sumo.sim.maps import cached_track_maps
+from memphis_sumo.sim.rays import EMPTY_OBSTACLES
 from memphis_sumo.track.circuit import progress_kernel
 
 
@@ -83,7 +80,7 @@ class CarWorld:
         self.params = params
         self.num_cars = num_cars
         self.mask = np.ascontiguousarray(track.mask, dtype=np.bool_)
-        self.safe, self.free_run, self.cone = _cached_fields(track)
+        self.maps = cached_track_maps(self.mask)
         tf = track.transform
         self.m_per_px = float(tf.m_per_px)
         self.x_min_m = float(tf.x_min_m)
@@ -124,20 +121,22 @@ class CarWorld:
 
     def place(self, index, poses_m: np.ndarray) -> None:
         """Put cars `index` (int, slice or int array) at `poses_m` (n, 3) and zero their counters."""
-        poses_m = np.asarray(poses_m, dtype=np.float64).reshape(-1, 3)
         idx = np.atleast_1d(np.arange(self.num_cars)[index]).astype(np.int64, copy=False)
+        self.place_rows(idx, self.spawn_rows(poses_m))
+
+    def spawn_rows(self, poses_m: np.ndarray) -> np.ndarray:
+        """(n, 5) what placing a car at each pose (n, 3) writes: col, row, heading, s (px) and
+        segment of its first progress fix (a search over the whole circuit)."""
+        poses_m = np.asarray(poses_m, dtype=np.float64).reshape(-1, 3)
         col, row = self.track.transform.xy_to_px(poses_m[:, 0], poses_m[:, 1])
-        _place_cars(
-            idx,
-            col,
-            row,
-            np.ascontiguousarray(poses_m[:, 2]),
-            self.centre_x_px,
-            self.centre_y_px,
-            self.cum_s_px,
-            self.state,
-            self.istate,
-        )
+        rows = np.empty((len(poses_m), 5), dtype=np.float64)
+        rows[:, 0], rows[:, 1], rows[:, 2] = col, row, poses_m[:, 2]
+        _progress_fixes(rows, self.centre_x_px, self.centre_y_px, self.cum_s_px)
+        return rows
+
+    def place_rows(self, idx: np.ndarray, rows: np.ndarray) -> None:
+        """Put cars idx (int64 array) at `spawn_rows` rows, with fresh counters."""
+        _place_rows(idx, rows, self.state, self.istate)
 
     # -- stepping -----------------------------------------------------------------------------
     def step(self, actions: np.ndarray, obstacles: np.ndarray = EMPTY_OBSTACLES) -> None:
@@ -148,10 +147,10 @@ class CarWorld:
             obstacles = np.ascontiguousarray(obstacles, dtype=np.float64).reshape(-1, 5)
         kernel = batch.batch_step_parallel if self.parallel else batch.batch_step
         kernel(
-            self.safe,
-            self.free_run,
-            self.cone.block_index,
-            self.cone.table,
+            self.maps.block_index,
+            self.maps.cone.table,
+            self.maps.clear,
+            self.maps.run,
             self.centre_x_px,
             self.centre_y_px,
             self.cum_s_px,
@@ -189,6 +188,7 @@ class SpawnPool:
         self.world = world
         self.size = size
         self._poses: np.ndarray | None = None
+        self._rows: np.ndarray | None = None  # the poses' spawn_rows, made on first respawn
         self._next = 0
 
     def clear(self) -> None:
@@ -197,46 +197,56 @@ class SpawnPool:
     def take(self, n: int, rng: np.random.Generator, random: bool) -> np.ndarray:
         """The next n poses (n, 3): x_m, y_m, heading_rad."""
         if not random:
-            return self.world.spawn_poses_m(n, rng, False)
+            return self._start(n)[0]
+        picked = self._take(n, rng, random)
+        return self._poses[picked]
+
+    def respawn(self, idx: np.ndarray, rng: np.random.Generator, random: bool) -> None:
+        """Place cars idx (int64 array) at the next poses: what `world.place(idx, take(...))`
+        does, with the poses' progress fixes made once per draw instead of once per car."""
+        if random:
+            picked = self._take(len(idx), rng, random)
+            if self._rows is None:
+                self._rows = self.world.spawn_rows(self._poses)
+            rows = self._rows[picked]
+        else:
+            rows = self._start(len(idx))[1]
+        self.world.place_rows(idx, rows)
+
+    def _take(self, n: int, rng: np.random.Generator, random: bool) -> slice:
         if self._poses is None or self._next + n > len(self._poses):
-            self._poses = self.world.spawn_poses_m(max(self.size, n), rng, True)
+            self._poses = self.world.spawn_poses_m(max(self.size, n), rng, random)
+            self._rows = None
             self._next = 0
         self._next += n
-        return self._poses[self._next - n : self._next]
+        return slice(self._next - n, self._next)
+
+    def _start(self, n: int) -> tuple[np.ndarray, np.ndarray]:
+        """n copies of the circuit's start pose, and of its spawn row."""
+        pose = self.world.spawn_poses_m(1, None, False)
+        return np.repeat(pose, n, axis=0), np.repeat(self.world.spawn_rows(pose), n, axis=0)
 
 
 @numba.njit(cache=True)
-def _place_cars(idx, col, row, heading, centre_x_px, centre_y_px, cum_s_px, state, istate):
-    """Put cars idx[k] at (col[k], row[k], heading[k]) px with fresh counters and a first
-    progress fix (a search over the whole circuit). One call: autoreset runs it every step."""
+def _progress_fixes(rows, centre_x_px, centre_y_px, cum_s_px):
+    """Fill columns 3 (s) and 4 (segment) of spawn rows from their col, row (columns 0, 1)."""
+    for k in range(rows.shape[0]):
+        s, seg = progress_kernel(centre_x_px, centre_y_px, cum_s_px, rows[k, 0], rows[k, 1], -1, 1)
+        rows[k, 3] = s
+        rows[k, 4] = seg
+
+
+@numba.njit(cache=True)
+def _place_rows(idx, rows, state, istate):
+    """Put cars idx[k] at spawn row k with fresh counters (autoreset runs it every step)."""
     for k in range(idx.shape[0]):
         i = idx[k]
-        s, seg = progress_kernel(centre_x_px, centre_y_px, cum_s_px, col[k], row[k], -1, 1)
-        state[i, batch.X] = col[k]
-        state[i, batch.Y] = row[k]
-        state[i, batch.H] = heading[k]
-        state[i, batch.S] = s
+        state[i, batch.X] = rows[k, 0]
+        state[i, batch.Y] = rows[k, 1]
+        state[i, batch.H] = rows[k, 2]
+        state[i, batch.S] = rows[k, 3]
         state[i, batch.PROGRESS] = 0.0
         state[i, batch.DIST] = 0.0
-        istate[i, batch.SEG] = seg
+        istate[i, batch.SEG] = int(rows[k, 4])
         istate[i, batch.CTYPE] = batch.COLLISION_NONE
         istate[i, batch.HIT] = -1
-
-
-_FIELD_CACHE: dict[tuple, tuple[np.ndarray, np.ndarray, ConeMap]] = {}
-_FIELD_CACHE_SIZE = 4
-
-
-def _cached_fields(track) -> tuple[np.ndarray, np.ndarray, ConeMap]:
-    """The safe field, free-run map and cone map of track.mask, built once per mask content (envs and tests
-    load the same track many times; the cone map takes about a second on the default circuit)."""
-    mask = np.ascontiguousarray(track.mask, dtype=np.bool_)
-    key = (mask.shape, hashlib.blake2b(mask.tobytes(), digest_size=16).digest())
-    hit = _FIELD_CACHE.get(key)
-    if hit is not None:
-        return hit
-    fields = (safe_field(mask, distance_field(mask)), free_run(mask), build_cone_map(mask))
-    if len(_FIELD_CACHE) >= _FIELD_CACHE_SIZE:
-        _FIELD_CACHE.pop(next(iter(_FIELD_CACHE)))
-    _FIELD_CACHE[key] = fields
-    return fields
