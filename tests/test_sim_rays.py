@@ -104,6 +104,47 @@ def test_rays_match_brute_force(seed, h, w, density, ox, oy, heading):
             assert math.floor(t_out - 1e-6) < math.ceil(t_in + 1e-6), (t_in, t_out, coarse)
 
 
+def street_grid(seed: int, size: int = 420) -> np.ndarray:
+    """Streets 7-15 px wide on a jittered grid, with a few blocked islands: long corridors
+    where rays take many cone jumps, walk along walls and jump again."""
+    rng = np.random.default_rng(seed)
+    m = np.zeros((size, size), bool)
+    for k in range(5):
+        at = 20 + k * 90 + int(rng.integers(-8, 9))
+        width = int(rng.integers(7, 16))
+        m[at : at + width, 5 : size - 5] = True
+        m[5 : size - 5, at : at + width] = True
+    for _ in range(12):
+        r, c = rng.integers(0, size - 4, size=2)
+        m[r : r + 3, c : c + 3] = False
+    return m
+
+
+@settings(max_examples=12, deadline=None)
+@given(seed=st.integers(0, 10_000))
+def test_long_rays_on_streets_match_the_exact_walk(seed):
+    """Rays up to 1000 px down streets (cone jumps capped at 254 px, walks, jumps again)."""
+    mask = street_grid(seed)
+    rng = np.random.default_rng(seed)
+    rows, cols = np.nonzero(mask)
+    pick = rng.integers(len(rows), size=6)
+    x = cols[pick] + rng.random(6)
+    y = rows[pick] + rng.random(6)
+    heading = rng.uniform(-math.pi, math.pi, 6)
+    angles = np.radians(np.linspace(60, -60, 7))
+    got = cast_rays(mask, x, y, heading, angles, 1000.0)
+    for i in range(6):
+        for j, rel in enumerate(angles):
+            a = heading[i] + rel
+            exact = exact_entry(mask, x[i], y[i], a, 1000.0)
+            side = (1e-5 * math.sin(a), 1e-5 * math.cos(a))  # corner ambiguity, as above
+            answers = [exact] + [
+                exact_entry(mask, x[i] + k * side[0], y[i] + k * side[1], a, 1000.0)
+                for k in (-1, 1)
+            ]
+            assert min(abs(got[i, j] - e) for e in answers) < 1e-3, (i, j, got[i, j], answers)
+
+
 def test_rays_known_geometry():
     mask = np.zeros((200, 300), bool)
     mask[20:180, 20:280] = True

@@ -87,6 +87,23 @@ def test_next_step_autoreset(ring):
     assert rew[1] == 5.0 and info["steps"][1] == ended_at + 2
 
 
+def test_autoreset_spawns_where_place_would(ring):
+    """Autoreset places cars straight from the pool's arc lengths; `world.place` at the same
+    poses (the reset path, with a full progress search) gives the same state."""
+    venv = MemphisTrackVectorEnv(64, track=ring, random_spawn=True)
+    venv.reset(seed=3)
+    idx = np.arange(64, dtype=np.int64)
+    venv._spawns.clear()
+    rng_a, rng_b = np.random.default_rng(5), np.random.default_rng(5)
+    venv._spawns.respawn(idx, rng_a, True)
+    respawned = venv.world.state.copy(), venv.world.istate.copy()
+    venv._spawns.clear()
+    venv.world.place(idx, venv._spawns.take(64, rng_b, True))
+    np.testing.assert_allclose(respawned[0], venv.world.state, rtol=0, atol=1e-9)
+    np.testing.assert_array_equal(respawned[1], venv.world.istate)
+    assert np.ptp(respawned[0][:, 0]) > 10  # spread round the ring, not one pose
+
+
 def test_truncation_and_lap(ring):
     venv = MemphisTrackVectorEnv(2, track=ring, max_episode_steps=3)
     venv.reset(seed=0)

@@ -98,6 +98,7 @@ def _fill_infos(
 INFO_FLOATS = ("progress", "distance_m", "x_m", "y_m", "heading_rad", "reward_step", "reward_crash")
 INFO_FLAGS = ("lap_completed", "collision")
 INFO_INTS = ("collision_code", "steps")
+_INFO_MASKS = tuple(f"_{name}" for name in INFO_FLOATS + INFO_FLAGS + INFO_INTS)
 
 
 class MemphisTrackVectorEnv(VectorEnv):
@@ -270,7 +271,6 @@ class MemphisTrackVectorEnv(VectorEnv):
         )
         info: dict[str, Any] = {}
         for rows, names in ((floats, INFO_FLOATS), (flags, INFO_FLAGS), (ints, INFO_INTS)):
-            for row, name in zip(rows, names, strict=True):
-                info[name] = row
-                info[f"_{name}"] = self._true
+            info.update(zip(names, rows, strict=True))
+        info.update(dict.fromkeys(_INFO_MASKS, self._true))
         return info

@@ -71,7 +71,9 @@ def ray_obb(ox: float, oy: float, dx: float, dy: float, obstacles: np.ndarray, k
 def _cell_value(flat: np.ndarray, blocks: np.ndarray, wbp: int, base: int, r: int, c: int) -> int:
     """Cone value of padded cell (r, c) in one sector (`base`: its offset in the flat table)."""
     blk = blocks[(r >> BLOCK_SHIFT) * wbp + (c >> BLOCK_SHIFT)]
-    return np.int64(flat[base + blk * (BLOCK * BLOCK) + (r & (BLOCK - 1)) * BLOCK + (c & (BLOCK - 1))])
+    return np.int64(
+        flat[base + blk * (BLOCK * BLOCK) + (r & (BLOCK - 1)) * BLOCK + (c & (BLOCK - 1))]
+    )
 
 
 @numba.njit(cache=True)
@@ -92,11 +94,11 @@ def trace_rays(
 
     A ray jumps by the cone step where it beats both the distance to the cell's boundary and
     MIN_JUMP_PX; otherwise it walks cell by cell (a grid walk that tracks the next x and y
-    crossings) until it enters a blocked cell or the cone clears such a jump again. The rays advance in passes, one jump (or one
-    walk) each per pass, over a list of the unfinished ones: the steps of a pass are
-    independent, so the CPU overlaps their memory reads. Positions are shifted by PAD_PX so they
-    stay positive (int() is floor), and the zero ring of the block layout ends rays that leave
-    the raster.
+    crossings) until it enters a blocked cell or the cone clears such a jump again. The rays
+    advance in passes, one jump (or one walk) each per pass, over a list of the unfinished
+    ones: the steps of a pass are independent, so the CPU overlaps their memory reads.
+    Positions are shifted by PAD_PX so they stay positive (int() is floor), and the zero ring
+    of the block layout ends rays that leave the raster.
     """
     wbp = block_index.shape[1]
     limit_x = (block_index.shape[1] - 2) * BLOCK  # the raster, rounded up to whole blocks
@@ -142,12 +144,14 @@ def trace_rays(
             v = _cell_value(flat, blocks, wbp, bs, r, c)
             tx = (c + ray[k, 6] - px) * ray[k, 4]  # ray length to the cell's next x boundary
             ty = (r + ray[k, 7] - py) * ray[k, 5]
-            done = v == 0  # the ray starts in a blocked pixel
+            done = v == 0  # blocked: at the origin, or within 1e-6 px past the end of a jump
             if not done:
                 if v - 1 > max(min(tx, ty), MIN_JUMP_PX):
                     tk += v - 1 + 1e-6
                 else:
-                    tk, done = _walk(flat, blocks, wbp, bs, ray, k, r, c, tk + tx, tk + ty, max_range)
+                    tk, done = _walk(
+                        flat, blocks, wbp, bs, ray, k, r, c, tk + tx, tk + ty, max_range
+                    )
                 if tk >= max_range:
                     tk = max_range
                     done = True

@@ -120,22 +120,20 @@ class CarWorld:
         return np.asarray(self.track.circuit.spawn_poses(n, rng, random), dtype=np.float64)
 
     def place(self, index, poses_m: np.ndarray) -> None:
-        """Put cars `index` (int, slice or int array) at `poses_m` (n, 3) and zero their counters."""
+        """Put cars `index` (int, slice or int array) at `poses_m` (n, 3) and zero their counters;
+        their first progress fix searches the whole circuit."""
         idx = np.atleast_1d(np.arange(self.num_cars)[index]).astype(np.int64, copy=False)
-        self.place_rows(idx, self.spawn_rows(poses_m))
-
-    def spawn_rows(self, poses_m: np.ndarray) -> np.ndarray:
-        """(n, 5) what placing a car at each pose (n, 3) writes: col, row, heading, s (px) and
-        segment of its first progress fix (a search over the whole circuit)."""
         poses_m = np.asarray(poses_m, dtype=np.float64).reshape(-1, 3)
         col, row = self.track.transform.xy_to_px(poses_m[:, 0], poses_m[:, 1])
-        rows = np.empty((len(poses_m), 5), dtype=np.float64)
+        rows = np.empty((len(poses_m), 5), dtype=np.float64)  # col, row, heading, s_px, segment
         rows[:, 0], rows[:, 1], rows[:, 2] = col, row, poses_m[:, 2]
         _progress_fixes(rows, self.centre_x_px, self.centre_y_px, self.cum_s_px)
-        return rows
+        _place_rows(idx, rows, self.state, self.istate)
 
-    def place_rows(self, idx: np.ndarray, rows: np.ndarray) -> None:
-        """Put cars idx (int64 array) at `spawn_rows` rows, with fresh counters."""
+    def place_at_s(self, idx: np.ndarray, s_m: np.ndarray) -> None:
+        """Put cars idx (int64 array) on the centreline at arc lengths s_m, heading along it."""
+        rows = np.empty((len(idx), 5), dtype=np.float64)
+        _rows_at_s(s_m / self.m_per_px, self.centre_x_px, self.centre_y_px, self.cum_s_px, rows)
         _place_rows(idx, rows, self.state, self.istate)
 
     # -- stepping -----------------------------------------------------------------------------
@@ -187,49 +185,34 @@ class SpawnPool:
     def __init__(self, world: CarWorld, size: int) -> None:
         self.world = world
         self.size = size
-        self._poses: np.ndarray | None = None
-        self._rows: np.ndarray | None = None  # the poses' spawn_rows, made on first respawn
+        self._s_m: np.ndarray | None = None  # arc lengths of the drawn spawns
         self._next = 0
 
     def clear(self) -> None:
-        self._poses = None
+        self._s_m = None
 
     def take(self, n: int, rng: np.random.Generator, random: bool) -> np.ndarray:
         """The next n poses (n, 3): x_m, y_m, heading_rad."""
-        if not random:
-            return self._start(n)[0]
-        picked = self._take(n, rng, random)
-        return self._poses[picked]
+        return self.world.track.circuit.pose_at(self._take(n, rng, random))
 
     def respawn(self, idx: np.ndarray, rng: np.random.Generator, random: bool) -> None:
-        """Place cars idx (int64 array) at the next poses: what `world.place(idx, take(...))`
-        does, with the poses' progress fixes made once per draw instead of once per car."""
-        if random:
-            picked = self._take(len(idx), rng, random)
-            if self._rows is None:
-                self._rows = self.world.spawn_rows(self._poses)
-            rows = self._rows[picked]
-        else:
-            rows = self._start(len(idx))[1]
-        self.world.place_rows(idx, rows)
+        """Place cars idx (int64 array) at the next spawns, straight from their arc lengths
+        (autoreset respawns ~10% of the cars every step of a random policy)."""
+        self.world.place_at_s(idx, self._take(len(idx), rng, random))
 
-    def _take(self, n: int, rng: np.random.Generator, random: bool) -> slice:
-        if self._poses is None or self._next + n > len(self._poses):
-            self._poses = self.world.spawn_poses_m(max(self.size, n), rng, random)
-            self._rows = None
+    def _take(self, n: int, rng: np.random.Generator, random: bool) -> np.ndarray:
+        if not random:
+            return np.zeros(n)
+        if self._s_m is None or self._next + n > len(self._s_m):
+            self._s_m = self.world.track.circuit.spawn_s(max(self.size, n), rng, True)
             self._next = 0
         self._next += n
-        return slice(self._next - n, self._next)
-
-    def _start(self, n: int) -> tuple[np.ndarray, np.ndarray]:
-        """n copies of the circuit's start pose, and of its spawn row."""
-        pose = self.world.spawn_poses_m(1, None, False)
-        return np.repeat(pose, n, axis=0), np.repeat(self.world.spawn_rows(pose), n, axis=0)
+        return self._s_m[self._next - n : self._next]
 
 
 @numba.njit(cache=True)
 def _progress_fixes(rows, centre_x_px, centre_y_px, cum_s_px):
-    """Fill columns 3 (s) and 4 (segment) of spawn rows from their col, row (columns 0, 1)."""
+    """Fill columns 3 (s_px) and 4 (segment) of `_place_rows` rows from their col and row."""
     for k in range(rows.shape[0]):
         s, seg = progress_kernel(centre_x_px, centre_y_px, cum_s_px, rows[k, 0], rows[k, 1], -1, 1)
         rows[k, 3] = s
@@ -237,8 +220,29 @@ def _progress_fixes(rows, centre_x_px, centre_y_px, cum_s_px):
 
 
 @numba.njit(cache=True)
+def _rows_at_s(s_px, centre_x_px, centre_y_px, cum_s_px, rows):
+    """`_place_rows` rows of centreline points at arc lengths s_px: their progress fix is the
+    point's own arc length and segment, no search needed."""
+    n_seg = cum_s_px.shape[0] - 1
+    length = cum_s_px[n_seg]
+    for k in range(s_px.shape[0]):
+        s = s_px[k] % length
+        i = min(max(np.searchsorted(cum_s_px, s, side="right") - 1, 0), n_seg - 1)
+        dx = centre_x_px[i + 1] - centre_x_px[i]
+        dy = centre_y_px[i + 1] - centre_y_px[i]
+        t = (s - cum_s_px[i]) / max(cum_s_px[i + 1] - cum_s_px[i], 1e-300)
+        rows[k, 0] = centre_x_px[i] + t * dx
+        rows[k, 1] = centre_y_px[i] + t * dy
+        # rows grow southwards; 0.0 - dy is +0.0 on a westbound segment: heading pi, as in
+        # Circuit.pose_at (-dy would give -0.0 and -pi)
+        rows[k, 2] = math.atan2(0.0 - dy, dx)
+        rows[k, 3] = s
+        rows[k, 4] = i
+
+
+@numba.njit(cache=True)
 def _place_rows(idx, rows, state, istate):
-    """Put cars idx[k] at spawn row k with fresh counters (autoreset runs it every step)."""
+    """Put cars idx[k] at rows[k] (col, row, heading, s_px, segment) with fresh counters."""
     for k in range(idx.shape[0]):
         i = idx[k]
         state[i, batch.X] = rows[k, 0]

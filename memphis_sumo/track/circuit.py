@@ -160,13 +160,15 @@ class Circuit:
 
     def spawn_poses(self, n: int, rng: np.random.Generator | None, random: bool) -> np.ndarray:
         """n poses (n, 3) on the centreline, heading along it; fixed start = s 0, else uniform s."""
-        if random:
-            if rng is None:
-                raise ValueError("random spawn poses need an rng")
-            s = rng.uniform(0.0, self.length_m, size=n)
-        else:
-            s = np.zeros(n)
-        return self.pose_at(s)
+        return self.pose_at(self.spawn_s(n, rng, random))
+
+    def spawn_s(self, n: int, rng: np.random.Generator | None, random: bool) -> np.ndarray:
+        """The arc lengths (n,) of `spawn_poses`: 0, or uniform on [0, length) from `rng`."""
+        if not random:
+            return np.zeros(n)
+        if rng is None:
+            raise ValueError("random spawn poses need an rng")
+        return rng.uniform(0.0, self.length_m, size=n)
 
     def to_dict(self) -> dict[str, Any]:
         return {
