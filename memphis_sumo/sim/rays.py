@@ -67,6 +67,12 @@ def ray_obb(ox: float, oy: float, dx: float, dy: float, obstacles: np.ndarray, k
     return t0
 
 
+# trace_rays' per-ray row: origin (padded px), unit direction, its inverse, the length traced so
+# far and the offset of the ray's sector in the flat cone table (a float: exact below 2**53)
+_X, _Y, _DX, _DY, _INV_DX, _INV_DY, _T, _BASE = range(8)
+_RAY_COLUMNS = 8
+
+
 @numba.njit(cache=True, inline="always")
 def _cell_value(flat: np.ndarray, blocks: np.ndarray, wbp: int, base: int, r: int, c: int) -> int:
     """Cone value of padded cell (r, c) in one sector (`base`: its offset in the flat table)."""
@@ -107,9 +113,7 @@ def trace_rays(
     flat = table.reshape(-1)
     blocks = block_index.reshape(-1)
     m = ox.shape[0]
-    ray = np.empty((m, 8))  # per ray, one cache line: x, y, dx, dy, 1/dx, 1/dy, exit x, exit y
-    base = np.empty(m, np.int64)
-    t = np.zeros(m)
+    ray = np.empty((m, _RAY_COLUMNS))  # one cache line per ray
     todo = np.empty(m, np.int64)
     n = 0
     for k in range(m):
@@ -119,15 +123,14 @@ def trace_rays(
             a = 1e-9
         if abs(b) < 1e-9:
             b = 1e-9
-        ray[k, 0] = ox[k] + PAD_PX
-        ray[k, 1] = oy[k] + PAD_PX
-        ray[k, 2] = dx[k]
-        ray[k, 3] = dy[k]
-        ray[k, 4] = 1.0 / a
-        ray[k, 5] = 1.0 / b
-        ray[k, 6] = 1.0 if a > 0.0 else 0.0  # which cell wall the ray exits through
-        ray[k, 7] = 1.0 if b > 0.0 else 0.0
-        base[k] = sector[k] * plane
+        ray[k, _X] = ox[k] + PAD_PX
+        ray[k, _Y] = oy[k] + PAD_PX
+        ray[k, _DX] = dx[k]
+        ray[k, _DY] = dy[k]
+        ray[k, _INV_DX] = 1.0 / a
+        ray[k, _INV_DY] = 1.0 / b
+        ray[k, _T] = 0.0
+        ray[k, _BASE] = sector[k] * plane
         if -PAD_PX <= ox[k] < limit_x and -PAD_PX <= oy[k] < limit_y:  # else 0: outside
             todo[n] = k
             n += 1
@@ -135,15 +138,16 @@ def trace_rays(
         kept = 0
         for i in range(n):
             k = todo[i]
-            tk = t[k]
-            bs = base[k]
-            px = ray[k, 0] + tk * ray[k, 2]
-            py = ray[k, 1] + tk * ray[k, 3]
+            tk = ray[k, _T]
+            bs = int(ray[k, _BASE])
+            px = ray[k, _X] + tk * ray[k, _DX]
+            py = ray[k, _Y] + tk * ray[k, _DY]
             c = int(px)
             r = int(py)
             v = _cell_value(flat, blocks, wbp, bs, r, c)
-            tx = (c + ray[k, 6] - px) * ray[k, 4]  # ray length to the cell's next x boundary
-            ty = (r + ray[k, 7] - py) * ray[k, 5]
+            # ray length to the cell's next x and y boundaries (its right one if dx > 0)
+            tx = (c + (1.0 if ray[k, _INV_DX] > 0.0 else 0.0) - px) * ray[k, _INV_DX]
+            ty = (r + (1.0 if ray[k, _INV_DY] > 0.0 else 0.0) - py) * ray[k, _INV_DY]
             done = v == 0  # blocked: at the origin, or within 1e-6 px past the end of a jump
             if not done:
                 if v - 1 > max(min(tx, ty), MIN_JUMP_PX):
@@ -155,12 +159,12 @@ def trace_rays(
                 if tk >= max_range:
                     tk = max_range
                     done = True
-            t[k] = tk
+            ray[k, _T] = tk
             todo[kept] = k
             kept += 0 if done else 1
         n = kept
     for k in range(m):
-        out[k] = t[k]
+        out[k] = ray[k, _T]
 
 
 @numba.njit(cache=True, inline="always")
@@ -168,10 +172,10 @@ def _walk(flat, blocks, wbp, bs, ray, k, r, c, next_x, next_y, max_range):
     """Ray k from padded cell (r, c), crossing x and y boundaries at lengths next_x, next_y:
     (length, True) where it enters a blocked cell (or reaches max_range), else (length, False)
     one cone jump into the first cell whose cone step is worth a jump (see trace_rays)."""
-    sx = 1 if ray[k, 6] > 0.0 else -1
-    sy = 1 if ray[k, 7] > 0.0 else -1
-    step_x = abs(ray[k, 4])  # ray length per cell crossed in x
-    step_y = abs(ray[k, 5])
+    sx = 1 if ray[k, _INV_DX] > 0.0 else -1
+    sy = 1 if ray[k, _INV_DY] > 0.0 else -1
+    step_x = abs(ray[k, _INV_DX])  # ray length per cell crossed in x
+    step_y = abs(ray[k, _INV_DY])
     while True:
         if abs(next_x - next_y) < 1e-5:
             # leaving through a corner: one blocked cell beside it and the ray touches it here
