@@ -75,11 +75,11 @@ _RAY_COLUMNS = 8
 
 @numba.njit(cache=True, inline="always")
 def _cell_value(flat: np.ndarray, blocks: np.ndarray, wbp: int, base: int, r: int, c: int) -> int:
-    """Cone value of padded cell (r, c) in one sector (`base`: its offset in the flat table)."""
-    blk = blocks[(r >> BLOCK_SHIFT) * wbp + (c >> BLOCK_SHIFT)]
-    return np.int64(
-        flat[base + blk * (BLOCK * BLOCK) + (r & (BLOCK - 1)) * BLOCK + (c & (BLOCK - 1))]
-    )
+    """Cone value of padded cell (r, c) in one sector (`base`: its offset in the flat table).
+    The indices are non-negative: as uint64, numba skips its negative-index wrap (~10% faster)."""
+    blk = blocks[np.uint64((r >> BLOCK_SHIFT) * wbp + (c >> BLOCK_SHIFT))]
+    cell = base + blk * (BLOCK * BLOCK) + (r & (BLOCK - 1)) * BLOCK + (c & (BLOCK - 1))
+    return np.int64(flat[np.uint64(cell)])
 
 
 @numba.njit(cache=True)
@@ -137,7 +137,7 @@ def trace_rays(
     while n > 0:
         kept = 0
         for i in range(n):
-            k = todo[i]
+            k = np.uint64(todo[i])  # unsigned: no negative-index wrap
             tk = ray[k, _T]
             bs = int(ray[k, _BASE])
             px = ray[k, _X] + tk * ray[k, _DX]

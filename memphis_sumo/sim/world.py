@@ -81,6 +81,13 @@ class CarWorld:
         self.num_cars = num_cars
         self.mask = np.ascontiguousarray(track.mask, dtype=np.bool_)
         self.maps = cached_track_maps(self.mask)
+        # what batch_step reads of them, looked up once (a step is a few microseconds)
+        self._map_arrays = (
+            self.maps.block_index,
+            self.maps.cone.table,
+            self.maps.clear,
+            self.maps.run,
+        )
         tf = track.transform
         self.m_per_px = float(tf.m_per_px)
         self.x_min_m = float(tf.x_min_m)
@@ -145,10 +152,7 @@ class CarWorld:
             obstacles = np.ascontiguousarray(obstacles, dtype=np.float64).reshape(-1, 5)
         kernel = batch.batch_step_parallel if self.parallel else batch.batch_step
         kernel(
-            self.maps.block_index,
-            self.maps.cone.table,
-            self.maps.clear,
-            self.maps.run,
+            *self._map_arrays,
             self.centre_x_px,
             self.centre_y_px,
             self.cum_s_px,
@@ -186,6 +190,7 @@ class SpawnPool:
         self.world = world
         self.size = size
         self._s_m: np.ndarray | None = None  # arc lengths of the drawn spawns
+        self._poses: np.ndarray | None = None  # their poses, made on first `take`
         self._next = 0
 
     def clear(self) -> None:
@@ -193,21 +198,30 @@ class SpawnPool:
 
     def take(self, n: int, rng: np.random.Generator, random: bool) -> np.ndarray:
         """The next n poses (n, 3): x_m, y_m, heading_rad."""
-        return self.world.track.circuit.pose_at(self._take(n, rng, random))
+        if not random:
+            return self.world.spawn_poses_m(n, rng, False)
+        picked = self._draw(n, rng)
+        if self._poses is None:  # once per draw: one pose costs about as much as the pool
+            self._poses = self.world.track.circuit.pose_at(self._s_m)
+        return self._poses[picked]
 
     def respawn(self, idx: np.ndarray, rng: np.random.Generator, random: bool) -> None:
         """Place cars idx (int64 array) at the next spawns, straight from their arc lengths
         (autoreset respawns ~10% of the cars every step of a random policy)."""
-        self.world.place_at_s(idx, self._take(len(idx), rng, random))
-
-    def _take(self, n: int, rng: np.random.Generator, random: bool) -> np.ndarray:
         if not random:
-            return np.zeros(n)
+            self.world.place_at_s(idx, np.zeros(len(idx)))
+            return
+        picked = self._draw(len(idx), rng)  # first: it may draw a new pool
+        self.world.place_at_s(idx, self._s_m[picked])
+
+    def _draw(self, n: int, rng: np.random.Generator) -> slice:
+        """Where the next n spawns lie in the pool, drawing a new pool when it runs out."""
         if self._s_m is None or self._next + n > len(self._s_m):
             self._s_m = self.world.track.circuit.spawn_s(max(self.size, n), rng, True)
+            self._poses = None
             self._next = 0
         self._next += n
-        return self._s_m[self._next - n : self._next]
+        return slice(self._next - n, self._next)
 
 
 @numba.njit(cache=True)
