@@ -27,31 +27,47 @@ from memphis_sumo.envs.track_env import TrackEnvConfig, load_track, obs_space, r
 from memphis_sumo.errors import UserError
 from memphis_sumo.sim import batch
 from memphis_sumo.sim.rays import EMPTY_OBSTACLES
-from memphis_sumo.sim.world import CarWorld, SpawnPool
+from memphis_sumo.sim.world import CarWorld, SpawnPool, place_car_at_s
 
 SPAWN_POOL = 4096  # spawn poses drawn at a time
 
 
 @numba.njit(cache=True)
-def _prepare_actions(actions, autoreset, out) -> int:
-    """out = actions, with STRAIGHT (the do-nothing step) for cars being respawned; returns the
-    index of the first action outside 0..N_ACTIONS-1, or -1."""
+def _first_bad_action(actions) -> int:
+    """Index of the first action outside 0..N_ACTIONS-1, or -1."""
     for i in range(actions.shape[0]):
-        a = actions[i]
-        if a < 0 or a >= N_ACTIONS:
+        if actions[i] < 0 or actions[i] >= N_ACTIONS:
             return i
-        out[i] = STRAIGHT if autoreset[i] else a
     return -1
+
+
+@numba.njit(cache=True)
+def _begin_step(
+    actions, autoreset, spawn_s_px, centre_x_px, centre_y_px, cum_s_px, state, istate,
+    lap_completed, out,
+):  # fmt: skip
+    """out = actions, except for the cars whose episode ended last step: respawn those (the
+    k-th at arc length spawn_s_px[k]) and give them STRAIGHT, the paper's do-nothing step."""
+    k = 0
+    for i in range(actions.shape[0]):
+        if autoreset[i]:
+            place_car_at_s(i, spawn_s_px[k], centre_x_px, centre_y_px, cum_s_px, state, istate)
+            k += 1
+            lap_completed[i] = False
+            out[i] = STRAIGHT
+        else:
+            out[i] = actions[i]
 
 
 @numba.njit(cache=True)
 def _finish_step(
     state, istate, reward, autoreset, end_on_lap, max_steps, steps, lap_completed, terminated,
-    truncated, rewards,
-):  # fmt: skip
-    """Per car after the kernel: step counts, lap flags, terminated / truncated and rewards; a
-    car that was just respawned (`autoreset`) reports reward 0 and neither flag. Sets
-    `autoreset` for the next step."""
+    truncated, rewards, info_args, floats, flags, ints,
+) -> int:  # fmt: skip
+    """Per car after the kernel: step counts, lap flags, terminated / truncated, rewards and
+    the info arrays (`_fill_info`); a car that was just respawned (`autoreset`) reports reward 0
+    and neither flag. Sets `autoreset` for the next step and returns how many it holds."""
+    n_ended = 0
     for i in range(state.shape[0]):
         if autoreset[i]:
             steps[i] = 0
@@ -70,29 +86,36 @@ def _finish_step(
         terminated[i] = term
         truncated[i] = trunc
         autoreset[i] = term or trunc
+        n_ended += autoreset[i]
+        _fill_info(i, state, istate, steps, lap_completed, info_args, floats, flags, ints)
+    return n_ended
 
 
 @numba.njit(cache=True)
-def _fill_infos(
-    state, istate, steps, lap_completed, m_per_px, x_min_m, y_max_m, reward_step, reward_crash,
-    floats, flags, ints,
-):  # fmt: skip
-    """The info arrays, as rows of `floats`, `flags` and `ints` in the order of INFO_FLOATS,
-    INFO_FLAGS and INFO_INTS (one call instead of a dozen numpy expressions a step)."""
+def _fill_infos(state, istate, steps, lap_completed, info_args, floats, flags, ints) -> None:
     for i in range(state.shape[0]):
-        code = istate[i, batch.CTYPE]
-        crashed = code != batch.COLLISION_NONE
-        floats[0, i] = state[i, batch.PROGRESS]
-        floats[1, i] = state[i, batch.DIST] * m_per_px
-        floats[2, i] = x_min_m + state[i, batch.X] * m_per_px
-        floats[3, i] = y_max_m - state[i, batch.Y] * m_per_px
-        floats[4, i] = state[i, batch.H]
-        floats[5, i] = 0.0 if crashed else reward_step
-        floats[6, i] = reward_crash if crashed else 0.0
-        flags[0, i] = lap_completed[i]
-        flags[1, i] = crashed
-        ints[0, i] = code
-        ints[1, i] = steps[i]
+        _fill_info(i, state, istate, steps, lap_completed, info_args, floats, flags, ints)
+
+
+@numba.njit(cache=True, inline="always")
+def _fill_info(i, state, istate, steps, lap_completed, info_args, floats, flags, ints) -> None:
+    """Car i's column of the info arrays: rows of `floats`, `flags` and `ints` in the order of
+    INFO_FLOATS, INFO_FLAGS and INFO_INTS. info_args: m_per_px, x_min_m, y_max_m, reward_step,
+    reward_crash."""
+    m_per_px, x_min_m, y_max_m, reward_step, reward_crash = info_args
+    code = istate[i, batch.CTYPE]
+    crashed = code != batch.COLLISION_NONE
+    floats[0, i] = state[i, batch.PROGRESS]
+    floats[1, i] = state[i, batch.DIST] * m_per_px
+    floats[2, i] = x_min_m + state[i, batch.X] * m_per_px
+    floats[3, i] = y_max_m - state[i, batch.Y] * m_per_px
+    floats[4, i] = state[i, batch.H]
+    floats[5, i] = 0.0 if crashed else reward_step
+    floats[6, i] = reward_crash if crashed else 0.0
+    flags[0, i] = lap_completed[i]
+    flags[1, i] = crashed
+    ints[0, i] = code
+    ints[1, i] = steps[i]
 
 
 INFO_FLOATS = ("progress", "distance_m", "x_m", "y_m", "heading_rad", "reward_step", "reward_crash")
@@ -137,6 +160,10 @@ class MemphisTrackVectorEnv(VectorEnv):
         self.lap_completed = np.zeros(self.num_envs, dtype=bool)
         self._autoreset = np.zeros(self.num_envs, dtype=bool)
         self._actions = np.zeros(self.num_envs, dtype=np.int64)  # this step's, after autoreset
+        self._n_ended = 0  # cars whose episode ended last step (autoreset respawns them)
+        c = self.config
+        w = self.world
+        self._info_args = (w.m_per_px, w.x_min_m, w.y_max_m, c.reward_step, c.reward_crash)
         self._true = np.ones(self.num_envs, dtype=bool)
         self._renderer = None
         self._spawns = SpawnPool(self.world, SPAWN_POOL)
@@ -166,23 +193,35 @@ class MemphisTrackVectorEnv(VectorEnv):
         self._step_subset(idx, actions)
         self.steps[idx] = 0
         self._autoreset[idx] = False
+        self._n_ended = int(self._autoreset.sum())
         return self.world.obs.copy(), self._infos()
 
     def step(
         self, actions: Any
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         acts = np.asarray(actions, dtype=np.int64).reshape(self.num_envs)
-        bad = _prepare_actions(acts, self._autoreset, self._actions)
-        if bad >= 0:
+        if _first_bad_action(acts) >= 0:
             raise ValueError(f"actions: expected values in 0..{N_ACTIONS - 1}, got {actions!r}")
-        if self._autoreset.any():
-            self._respawn(np.flatnonzero(self._autoreset))
         w = self.world
+        spawn_s_m = self._spawns.next_s(self._n_ended, self.np_random, self.config.random_spawn)
+        _begin_step(
+            acts,
+            self._autoreset,
+            spawn_s_m / w.m_per_px,
+            w.centre_x_px,
+            w.centre_y_px,
+            w.cum_s_px,
+            w.state,
+            w.istate,
+            self.lap_completed,
+            self._actions,
+        )
         w.step(self._actions, self._obstacles())
         terminated = np.empty(self.num_envs, dtype=bool)
         truncated = np.empty(self.num_envs, dtype=bool)
         rewards = np.empty(self.num_envs, dtype=np.float64)
-        _finish_step(
+        floats, flags, ints = self._info_arrays()
+        self._n_ended = _finish_step(
             w.state,
             w.istate,
             w.reward,
@@ -194,8 +233,12 @@ class MemphisTrackVectorEnv(VectorEnv):
             terminated,
             truncated,
             rewards,
+            self._info_args,
+            floats,
+            flags,
+            ints,
         )
-        return w.obs.copy(), rewards, terminated, truncated, self._infos()
+        return w.obs.copy(), rewards, terminated, truncated, self._info_dict(floats, flags, ints)
 
     def render(self) -> tuple[np.ndarray, ...] | None:
         """rgb_array frames of every car (each drawn alone on the track)."""
@@ -251,24 +294,22 @@ class MemphisTrackVectorEnv(VectorEnv):
 
     def _infos(self) -> dict[str, Any]:
         w = self.world
-        c = self.config
-        floats = np.empty((len(INFO_FLOATS), self.num_envs), dtype=np.float64)
-        flags = np.empty((len(INFO_FLAGS), self.num_envs), dtype=bool)
-        ints = np.empty((len(INFO_INTS), self.num_envs), dtype=np.int64)
+        floats, flags, ints = self._info_arrays()
         _fill_infos(
-            w.state,
-            w.istate,
-            self.steps,
-            self.lap_completed,
-            w.m_per_px,
-            w.x_min_m,
-            w.y_max_m,
-            c.reward_step,
-            c.reward_crash,
-            floats,
-            flags,
-            ints,
+            w.state, w.istate, self.steps, self.lap_completed, self._info_args, floats, flags, ints
         )
+        return self._info_dict(floats, flags, ints)
+
+    def _info_arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        n = self.num_envs
+        return (
+            np.empty((len(INFO_FLOATS), n), dtype=np.float64),
+            np.empty((len(INFO_FLAGS), n), dtype=bool),
+            np.empty((len(INFO_INTS), n), dtype=np.int64),
+        )
+
+    def _info_dict(self, floats, flags, ints) -> dict[str, Any]:
+        """`infos`: the rows of the info arrays by name, each with its all-True `_name` mask."""
         info: dict[str, Any] = {}
         for rows, names in ((floats, INFO_FLOATS), (flags, INFO_FLAGS), (ints, INFO_INTS)):
             info.update(zip(names, rows, strict=True))

@@ -139,9 +139,15 @@ class CarWorld:
 
     def place_at_s(self, idx: np.ndarray, s_m: np.ndarray) -> None:
         """Put cars idx (int64 array) on the centreline at arc lengths s_m, heading along it."""
-        rows = np.empty((len(idx), 5), dtype=np.float64)
-        _rows_at_s(s_m / self.m_per_px, self.centre_x_px, self.centre_y_px, self.cum_s_px, rows)
-        _place_rows(idx, rows, self.state, self.istate)
+        _place_at_s(
+            idx,
+            s_m / self.m_per_px,
+            self.centre_x_px,
+            self.centre_y_px,
+            self.cum_s_px,
+            self.state,
+            self.istate,
+        )
 
     # -- stepping -----------------------------------------------------------------------------
     def step(self, actions: np.ndarray, obstacles: np.ndarray = EMPTY_OBSTACLES) -> None:
@@ -206,13 +212,16 @@ class SpawnPool:
         return self._poses[picked]
 
     def respawn(self, idx: np.ndarray, rng: np.random.Generator, random: bool) -> None:
-        """Place cars idx (int64 array) at the next spawns, straight from their arc lengths
-        (autoreset respawns ~10% of the cars every step of a random policy)."""
+        """Place cars idx (int64 array) at the next spawns, straight from their arc lengths."""
+        self.world.place_at_s(idx, self.next_s(len(idx), rng, random))
+
+    def next_s(self, n: int, rng: np.random.Generator, random: bool) -> np.ndarray:
+        """The arc lengths (m) of the next n spawns (autoreset respawns ~10% of the cars every
+        step of a random policy)."""
         if not random:
-            self.world.place_at_s(idx, np.zeros(len(idx)))
-            return
-        picked = self._draw(len(idx), rng)  # first: it may draw a new pool
-        self.world.place_at_s(idx, self._s_m[picked])
+            return np.zeros(n)
+        picked = self._draw(n, rng)  # first: it may draw a new pool
+        return self._s_m[picked]
 
     def _draw(self, n: int, rng: np.random.Generator) -> slice:
         """Where the next n spawns lie in the pool, drawing a new pool when it runs out."""
@@ -233,38 +242,46 @@ def _progress_fixes(rows, centre_x_px, centre_y_px, cum_s_px):
         rows[k, 4] = seg
 
 
-@numba.njit(cache=True)
-def _rows_at_s(s_px, centre_x_px, centre_y_px, cum_s_px, rows):
-    """`_place_rows` rows of centreline points at arc lengths s_px: their progress fix is the
-    point's own arc length and segment, no search needed."""
+@numba.njit(cache=True, inline="always")
+def place_car(i, col, row, heading, s_px, segment, state, istate):
+    """Put car i at (col, row, heading) with progress fix (s_px, segment) and fresh counters."""
+    state[i, batch.X] = col
+    state[i, batch.Y] = row
+    state[i, batch.H] = heading
+    state[i, batch.S] = s_px
+    state[i, batch.PROGRESS] = 0.0
+    state[i, batch.DIST] = 0.0
+    istate[i, batch.SEG] = segment
+    istate[i, batch.CTYPE] = batch.COLLISION_NONE
+    istate[i, batch.HIT] = -1
+
+
+@numba.njit(cache=True, inline="always")
+def place_car_at_s(i, s_px, centre_x_px, centre_y_px, cum_s_px, state, istate):
+    """Put car i on the centreline at arc length s_px, heading along it: its progress fix is
+    its own arc length and segment, no search needed."""
     n_seg = cum_s_px.shape[0] - 1
-    length = cum_s_px[n_seg]
-    for k in range(s_px.shape[0]):
-        s = s_px[k] % length
-        i = min(max(np.searchsorted(cum_s_px, s, side="right") - 1, 0), n_seg - 1)
-        dx = centre_x_px[i + 1] - centre_x_px[i]
-        dy = centre_y_px[i + 1] - centre_y_px[i]
-        t = (s - cum_s_px[i]) / max(cum_s_px[i + 1] - cum_s_px[i], 1e-300)
-        rows[k, 0] = centre_x_px[i] + t * dx
-        rows[k, 1] = centre_y_px[i] + t * dy
-        # rows grow southwards; 0.0 - dy is +0.0 on a westbound segment: heading pi, as in
-        # Circuit.pose_at (-dy would give -0.0 and -pi)
-        rows[k, 2] = math.atan2(0.0 - dy, dx)
-        rows[k, 3] = s
-        rows[k, 4] = i
+    s = s_px % cum_s_px[n_seg]
+    k = min(max(np.searchsorted(cum_s_px, s, side="right") - 1, 0), n_seg - 1)
+    dx = centre_x_px[k + 1] - centre_x_px[k]
+    dy = centre_y_px[k + 1] - centre_y_px[k]
+    t = (s - cum_s_px[k]) / max(cum_s_px[k + 1] - cum_s_px[k], 1e-300)
+    # rows grow southwards; 0.0 - dy is +0.0 on a westbound segment: heading pi, as in
+    # Circuit.pose_at (-dy would give -0.0 and -pi)
+    heading = math.atan2(0.0 - dy, dx)
+    place_car(i, centre_x_px[k] + t * dx, centre_y_px[k] + t * dy, heading, s, k, state, istate)
+
+
+@numba.njit(cache=True)
+def _place_at_s(idx, s_px, centre_x_px, centre_y_px, cum_s_px, state, istate):
+    for k in range(idx.shape[0]):
+        place_car_at_s(idx[k], s_px[k], centre_x_px, centre_y_px, cum_s_px, state, istate)
 
 
 @numba.njit(cache=True)
 def _place_rows(idx, rows, state, istate):
     """Put cars idx[k] at rows[k] (col, row, heading, s_px, segment) with fresh counters."""
     for k in range(idx.shape[0]):
-        i = idx[k]
-        state[i, batch.X] = rows[k, 0]
-        state[i, batch.Y] = rows[k, 1]
-        state[i, batch.H] = rows[k, 2]
-        state[i, batch.S] = rows[k, 3]
-        state[i, batch.PROGRESS] = 0.0
-        state[i, batch.DIST] = 0.0
-        istate[i, batch.SEG] = int(rows[k, 4])
-        istate[i, batch.CTYPE] = batch.COLLISION_NONE
-        istate[i, batch.HIT] = -1
+        place_car(
+            idx[k], rows[k, 0], rows[k, 1], rows[k, 2], rows[k, 3], int(rows[k, 4]), state, istate
+        )
