@@ -13,10 +13,12 @@ progress, reward).
         the reference runs the same vector env and reads the reference sensors for every car.
 
 Both run on the default circuit (campus_loop) with random spawns and uniformly random actions
-(the exploration phase of DQN training), autoresetting crashed cars. The machine may be shared:
-run it on a quiet one for figures to quote.
+(the exploration phase of DQN training), autoresetting crashed cars. The batched figures are the
+median of several rounds, with the 1- and 2-thread runs alternating: on this VM the same code's
+rate swings by up to 2x from minute to minute. The machine may be shared: run it on a quiet one
+for figures to quote.
 
-    python scripts/bench_sensors.py [--seconds S] [--num-cars N]
+    python scripts/bench_sensors.py [--seconds S] [--num-cars N] [--rounds R]
 """
 
 from __future__ import annotations
@@ -151,7 +153,12 @@ def main() -> None:
     parser.add_argument("--seconds", type=float, default=3.0, help="time per measurement (3)")
     parser.add_argument("--num-cars", type=int, default=1024, help="cars in the batch (1024)")
     parser.add_argument("--seed", type=int, default=0, help="seed of spawns and actions (0)")
+    parser.add_argument(
+        "--rounds", type=int, default=5, help="batched measurements per setting (5): the median"
+    )
     args = parser.parse_args()
+    if args.rounds < 1 or args.seconds <= 0 or args.num_cars < 1:
+        parser.error("--rounds and --num-cars must be >= 1, --seconds > 0")
 
     import gymnasium
 
@@ -213,21 +220,27 @@ def main() -> None:
         f"{time.perf_counter() - t:.2f} s (once per process and track)"
     )
     venv = MemphisTrackVectorEnv(args.num_cars, track=track, random_spawn=True)
-    results = {}
-    for parallel in (False, True):
-        venv.world.parallel = parallel
-        bench_vector(venv, 0.2, args.seed, None)
-        results[parallel] = bench_vector(venv, args.seconds, args.seed, None)
+    rounds: dict[bool, list[tuple[float, int, float]]] = {False: [], True: []}
+    for _ in range(args.rounds):  # the two settings alternate, so both see the same machine
+        for parallel in (False, True):
+            venv.world.parallel = parallel
+            bench_vector(venv, 0.2, args.seed, None)
+            rounds[parallel].append(bench_vector(venv, args.seconds, args.seed, None))
     import numba
 
     ref_b, n_rb, _ = bench_vector(venv, args.seconds, args.seed, sensors, min_steps=1)
-    for parallel, (ours_b, n_b, share) in results.items():
+    for parallel, runs in rounds.items():
         how = f"{numba.get_num_threads()} threads" if parallel else "1 thread"
+        rates = sorted(r[0] for r in runs)
+        ours_b = float(np.median(rates))
+        share = float(np.median([r[2] for r in runs]))
         print(
             f"(b) batched, N = {args.num_cars}, {how}: ours {ours_b:12,.0f} car-steps/s   "
             f"reference {ref_b:10,.0f} car-steps/s   ratio {ours_b / ref_b:8.1f}x   "
-            f"(target >= 1,000,000; {n_b} / {n_rb} steps; {100 * share:.0f}% of it in the "
-            f"fused kernel: {ours_b / share:,.0f} car-steps/s there)"
+            f"(target >= 1,000,000; median of {len(runs)} rounds of {args.seconds:g} s, range "
+            f"{rates[0]:,.0f}..{rates[-1]:,.0f}; {sum(r[1] for r in runs)} / {n_rb} steps; "
+            f"{100 * share:.0f}% of it in the fused kernel: {ours_b / share:,.0f} car-steps/s "
+            "there)"
         )
 
 
