@@ -93,6 +93,7 @@ def _finish_step(
 
 @numba.njit(cache=True)
 def _fill_infos(state, istate, steps, lap_completed, info_args, floats, flags, ints) -> None:
+    """Every car's column of the info arrays (the infos `reset` returns)."""
     for i in range(state.shape[0]):
         _fill_info(i, state, istate, steps, lap_completed, info_args, floats, flags, ints)
 

@@ -132,10 +132,17 @@ class CarWorld:
         idx = np.atleast_1d(np.arange(self.num_cars)[index]).astype(np.int64, copy=False)
         poses_m = np.asarray(poses_m, dtype=np.float64).reshape(-1, 3)
         col, row = self.track.transform.xy_to_px(poses_m[:, 0], poses_m[:, 1])
-        rows = np.empty((len(poses_m), 5), dtype=np.float64)  # col, row, heading, s_px, segment
-        rows[:, 0], rows[:, 1], rows[:, 2] = col, row, poses_m[:, 2]
-        _progress_fixes(rows, self.centre_x_px, self.centre_y_px, self.cum_s_px)
-        _place_rows(idx, rows, self.state, self.istate)
+        _place_at_poses(
+            idx,
+            col,
+            row,
+            np.ascontiguousarray(poses_m[:, 2]),
+            self.centre_x_px,
+            self.centre_y_px,
+            self.cum_s_px,
+            self.state,
+            self.istate,
+        )
 
     def place_at_s(self, idx: np.ndarray, s_m: np.ndarray) -> None:
         """Put cars idx (int64 array) on the centreline at arc lengths s_m, heading along it."""
@@ -233,15 +240,6 @@ class SpawnPool:
         return slice(self._next - n, self._next)
 
 
-@numba.njit(cache=True)
-def _progress_fixes(rows, centre_x_px, centre_y_px, cum_s_px):
-    """Fill columns 3 (s_px) and 4 (segment) of `_place_rows` rows from their col and row."""
-    for k in range(rows.shape[0]):
-        s, seg = progress_kernel(centre_x_px, centre_y_px, cum_s_px, rows[k, 0], rows[k, 1], -1, 1)
-        rows[k, 3] = s
-        rows[k, 4] = seg
-
-
 @numba.njit(cache=True, inline="always")
 def place_car(i, col, row, heading, s_px, segment, state, istate):
     """Put car i at (col, row, heading) with progress fix (s_px, segment) and fresh counters."""
@@ -279,9 +277,9 @@ def _place_at_s(idx, s_px, centre_x_px, centre_y_px, cum_s_px, state, istate):
 
 
 @numba.njit(cache=True)
-def _place_rows(idx, rows, state, istate):
-    """Put cars idx[k] at rows[k] (col, row, heading, s_px, segment) with fresh counters."""
+def _place_at_poses(idx, col, row, heading, centre_x_px, centre_y_px, cum_s_px, state, istate):
+    """`place_car` for cars idx[k] at (col[k], row[k], heading[k]), with a first progress fix
+    searched over the whole circuit."""
     for k in range(idx.shape[0]):
-        place_car(
-            idx[k], rows[k, 0], rows[k, 1], rows[k, 2], rows[k, 3], int(rows[k, 4]), state, istate
-        )
+        s, seg = progress_kernel(centre_x_px, centre_y_px, cum_s_px, col[k], row[k], -1, 1)
+        place_car(idx[k], col[k], row[k], heading[k], s, seg, state, istate)
