@@ -26,7 +26,7 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-from memphis_sumo.sim.blocks import BLOCK, BlockLayout, block_layout, block_of, to_blocks
+from memphis_sumo.sim.blocks import BLOCK, BlockLayout, block_layout, to_blocks
 from memphis_sumo.sim.distance import SAFE_MARGIN_PX, distance_field
 
 CAP_PX = 254  # longest stored step (uint8 holds CAP_PX + 1)
@@ -65,13 +65,6 @@ def sector_of_angle(a: float, sectors: int) -> int:
 def sector_of(dx: float, dy: float, sectors: int) -> int:
     """Direction slice of pixel-space direction (dx, dy): angle atan2(dy, dx)."""
     return sector_of_angle(math.atan2(dy, dx), sectors)
-
-
-@numba.njit(cache=True, inline="always")
-def cone_value(block_index: np.ndarray, table: np.ndarray, sector: int, r: int, c: int) -> int:
-    """The stored value at pixel (r, c) (within 8 px of the raster): 0 if blocked, else
-    step_px + 1."""
-    return int(table[sector, block_of(block_index, r, c), r & (BLOCK - 1), c & (BLOCK - 1)])
 
 
 @numba.njit(cache=True)
