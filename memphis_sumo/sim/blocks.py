@@ -59,6 +59,12 @@ def to_blocks(layout: BlockLayout, values: np.ndarray) -> np.ndarray:
 
 
 @numba.njit(cache=True, inline="always")
+def raster_shape(index: np.ndarray) -> tuple[int, int]:
+    """Rows and columns of the raster, rounded up to whole blocks (the extra pixels read 0)."""
+    return (index.shape[0] - 2) * BLOCK, (index.shape[1] - 2) * BLOCK
+
+
+@numba.njit(cache=True, inline="always")
 def block_of(index: np.ndarray, r: int, c: int) -> int:
     """Stored block of pixel (r, c), for -8 <= r < 8 * (index rows - 1) (likewise c)."""
     return index[(r >> BLOCK_SHIFT) + 1, (c >> BLOCK_SHIFT) + 1]

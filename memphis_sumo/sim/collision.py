@@ -13,7 +13,7 @@ import math
 import numba
 import numpy as np
 
-from memphis_sumo.sim.blocks import BLOCK, block_layout, block_value, to_blocks
+from memphis_sumo.sim.blocks import block_layout, block_value, raster_shape, to_blocks
 from memphis_sumo.sim.distance import CLEARANCE_STEPS_PER_PX, clearance_map
 from memphis_sumo.sim.rays import EMPTY_OBSTACLES
 
@@ -61,7 +61,7 @@ def _edge(xa, ya, xb, yb):
 def _rows_hit(block_index, run, x, y, ux, uy, hl, hw) -> bool:
     """Exact test, row by row: the rectangle's x-extent in each pixel row must be one run of
     drivable pixels. The extent over a row's strip is that of the edges' parts inside it."""
-    rows, cols = _raster_shape(block_index)
+    rows, cols = raster_shape(block_index)
     vx, vy = -uy, ux
     ax, ay = x + hl * ux + hw * vx, y + hl * uy + hw * vy  # the four corners, in order
     bx, by = x + hl * ux - hw * vx, y + hl * uy - hw * vy
@@ -95,12 +95,6 @@ def _rows_hit(block_index, run, x, y, ux, uy, hl, hw) -> bool:
     return False
 
 
-@numba.njit(cache=True, inline="always")
-def _raster_shape(block_index: np.ndarray) -> tuple[int, int]:
-    """Rows and columns of the raster, rounded up to whole blocks (the extra pixels are blocked)."""
-    return (block_index.shape[0] - 2) * BLOCK, (block_index.shape[1] - 2) * BLOCK
-
-
 @numba.njit(cache=True)
 def footprint_hits_mask(
     block_index: np.ndarray,
@@ -121,7 +115,7 @@ def footprint_hits_mask(
     free-run map decides. `clear` and `run` are `clearance_map(mask)` and `free_run(mask)` in
     the blocks of `block_index` (`blocks.to_blocks`).
     """
-    rows, cols = _raster_shape(block_index)
+    rows, cols = raster_shape(block_index)
     n_slabs = max(1, int(math.ceil(hl / max(hw, 1e-9))))
     sl = hl / n_slabs  # half length of a slab
     radius = math.sqrt(sl * sl + hw * hw)

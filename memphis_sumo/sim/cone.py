@@ -27,7 +27,7 @@ import numba
 import numpy as np
 
 from memphis_sumo.sim.blocks import BLOCK, BlockLayout, block_layout, to_blocks
-from memphis_sumo.sim.distance import SAFE_MARGIN_PX, distance_field
+from memphis_sumo.sim.distance import safe_distance
 
 CAP_PX = 254  # longest stored step (uint8 holds CAP_PX + 1)
 DEFAULT_SECTORS = 64
@@ -193,8 +193,7 @@ def _fill_table(
 
 def _isotropic_table(mask: np.ndarray, layout: BlockLayout) -> np.ndarray:
     """One-sector table from the exact distance field (sphere tracing)."""
-    safe = np.maximum(distance_field(mask) - SAFE_MARGIN_PX, 0.0)
-    value = (np.minimum(np.floor(safe), CAP_PX) + 1).astype(np.uint8)
+    value = (np.minimum(np.floor(safe_distance(mask)), CAP_PX) + 1).astype(np.uint8)
     value[~mask] = 0
     return to_blocks(layout, value)[None]
 

@@ -1,7 +1,8 @@
 """Exact Euclidean distance field of a drivable mask (Felzenszwalb-Huttenlocher, numba).
 
-The footprint test (through `clearance_map`) and the one-sector cone map read this field: a free
-pixel's value bounds how far any point inside it may move without meeting an obstacle pixel. No scipy needed.
+The footprint test (through `clearance_map`) and the one-sector cone map read this field: a
+free pixel's value bounds how far any point inside it may move without meeting an obstacle
+pixel (`safe_distance`). No scipy needed.
 """
 
 from __future__ import annotations
@@ -83,15 +84,21 @@ def distance_field(mask: np.ndarray) -> np.ndarray:
     return np.sqrt(sq[1:-1, 1:-1]).astype(np.float32)
 
 
+def safe_distance(mask: np.ndarray) -> np.ndarray:
+    """float32[H, W]: how far (px) any point inside each pixel may move without meeting a
+    blocked pixel, `distance_field - SAFE_MARGIN_PX` floored at 0 (0 on blocked pixels)."""
+    return np.maximum(distance_field(mask) - np.float32(SAFE_MARGIN_PX), np.float32(0.0))
+
+
 CLEARANCE_STEPS_PER_PX = 4  # the clearance map's unit is 1/4 px (so it tops out at 63.75 px)
 
 
 def clearance_map(mask: np.ndarray) -> np.ndarray:
     """uint8[H, W]: how far any point inside a free pixel may move without meeting a blocked
-    pixel (`distance_field - SAFE_MARGIN_PX`), in 1/CLEARANCE_STEPS_PER_PX px rounded down and
-    capped at 255; 0 on blocked pixels."""
+    pixel (`safe_distance`), in 1/CLEARANCE_STEPS_PER_PX px rounded down and capped at 255; 0
+    on blocked pixels."""
     mask = np.asarray(mask, dtype=bool)
-    safe = np.clip(distance_field(mask) - SAFE_MARGIN_PX, 0.0, None) * CLEARANCE_STEPS_PER_PX
-    out = np.floor(np.minimum(safe, 255.0)).astype(np.uint8)
+    steps = safe_distance(mask) * CLEARANCE_STEPS_PER_PX
+    out = np.floor(np.minimum(steps, 255.0)).astype(np.uint8)
     out[~mask] = 0
     return out

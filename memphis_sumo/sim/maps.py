@@ -1,7 +1,7 @@
 """The per-track maps the fused step reads, built once per mask content and shared.
 
 All three share one sparse block layout (`sim.blocks`), so together they take ~9 MB for the
-default track instead of ~15 MB of full rasters, and mostly stay in the CPU's caches.
+default track instead of ~21 MB of full rasters, and mostly stay in the CPU's caches.
 """
 
 from __future__ import annotations

@@ -14,7 +14,7 @@ import math
 import numba
 import numpy as np
 
-from memphis_sumo.sim.blocks import BLOCK, BLOCK_SHIFT, PAD_PX
+from memphis_sumo.sim.blocks import BLOCK, BLOCK_SHIFT, PAD_PX, raster_shape
 from memphis_sumo.sim.cone import ConeMap, build_cone_map, sector_of
 
 EMPTY_OBSTACLES = np.zeros((0, 5), dtype=np.float64)
@@ -107,8 +107,7 @@ def trace_rays(
     of the block layout ends rays that leave the raster.
     """
     wbp = block_index.shape[1]
-    limit_x = (block_index.shape[1] - 2) * BLOCK  # the raster, rounded up to whole blocks
-    limit_y = (block_index.shape[0] - 2) * BLOCK
+    limit_y, limit_x = raster_shape(block_index)
     plane = table.shape[1] * BLOCK * BLOCK  # cells per sector
     flat = table.reshape(-1)
     blocks = block_index.reshape(-1)
