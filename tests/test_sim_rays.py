@@ -96,10 +96,12 @@ def test_rays_match_brute_force(seed, h, w, density, ox, oy, heading):
         if abs(got[j] - exact) >= 1e-3:
             continue  # the corner case above: the march comparison below assumes no ambiguity
         coarse = march(mask, x, y, a, max_range, 1.0)
-        # the 1-px march overshoots by < 1 px unless it stepped over the corner of the blocked
-        # pixel we hit: then the ray's span inside that pixel holds no whole-pixel sample
+        # the 1-px march overshoots the exact entry by < 1 px unless it stepped over the corner
+        # of the blocked pixel we hit: then the ray's span inside that pixel holds no whole-pixel
+        # sample. The overshoot is measured from `exact`, not from our float32 reading, which
+        # may round an entry of 3 + 4e-16 down to 3.0 and fake an overshoot of exactly 1 px.
         assert got[j] <= coarse + 1e-3
-        if coarse - got[j] >= 1.0:
+        if coarse - exact >= 1.0:
             t_in, t_out = pixel_span(mask, x, y, a, got[j])
             assert math.floor(t_out - 1e-6) < math.ceil(t_in + 1e-6), (t_in, t_out, coarse)
 
