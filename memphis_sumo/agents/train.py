@@ -139,11 +139,14 @@ def train(
     resume: bool = False,
     progress_bar: bool = True,
     make_eval_env: EnvFactory | None = None,
+    on_evaluation: Callable[[dict[str, Any]], None] | None = None,
 ) -> TrainResult:
     """Train `config.agent` on envs from `make_env` (or `make_vec(num_envs)`) into `out_dir`.
 
     Periodic greedy evaluations (for best.pt) run on `make_eval_env()` (default: `make_env()`),
-    e.g. full-length episodes while training uses short ones.
+    e.g. full-length episodes while training uses short ones. `on_evaluation(report)` is called
+    after each with its first `eval_episodes`' summary plus `episode`, `global_step`, `score`
+    (e.g. to report to a sweep scheduler).
     """
     config.validate()
     cfg = config.agent
@@ -247,6 +250,11 @@ def train(
         writer.add_scalar("eval/lap_completion_rate", summary["lap_completion_rate"], global_step)
         writer.add_scalar("eval/mean_progress", summary["mean_progress"], global_step)
         writer.add_scalar("eval/mean_reward", summary["mean_reward"], global_step)
+        if on_evaluation is not None:
+            report = {k: v for k, v in summary.items() if k != "per_episode"}
+            on_evaluation(
+                {**report, "episode": episode, "global_step": global_step, "score": score(summary)}
+            )
         has_best = (out_dir / "best.pt").exists()
         if config.confirm_episodes > 0 and (score(summary) > best_score or not has_best):
             # a candidate for best.pt: the best of many 20-episode scores is an optimistic
