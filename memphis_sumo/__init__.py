@@ -16,5 +16,5 @@ gymnasium.register(
 )
 gymnasium.register(
     id="MemphisTraffic-v0",
-    entry_point="memphis_sumo.envs.traffic_env:MemphisTrafficEnv",
+    entry_point="memphis_sumo.scenario.factories:make_traffic_env",
 )

@@ -74,8 +74,9 @@ def env_rate(
     SUMO step. The replay checks that it reproduced the recorded observations exactly.
     """
     from memphis_sumo.agents.priority import PriorityPolicy
+    from memphis_sumo.scenario import make_env
 
-    env = scenario.make_env(backend=backend)
+    env = make_env(scenario, backend=backend)
     policy = PriorityPolicy(int(env.observation_space.shape[0]))
     try:
         obs, info = env.reset(seed=seed)  # SUMO seed = seed: the bare run's warmed-up state
@@ -150,12 +151,12 @@ def main() -> None:
 
     torch.set_num_threads(1)
     from memphis_sumo.envs.traffic_env import warm_state_file
-    from memphis_sumo.scenario import load_scenario
+    from memphis_sumo.scenario import load_scenario, make_env
     from memphis_sumo.sumo.backend import sumo_args
 
     scenario = load_scenario(args.scenario)
     print(f"scenario {scenario.name}: {scenario.description}")
-    env = scenario.make_env()  # build the network, rasterise the track, compile the kernels
+    env = make_env(scenario)  # build the network, rasterise the track, compile the kernels
     env.reset(seed=args.seed)  # ... and cache the warmed-up SUMO state for this seed
     env.close()
     files = scenario.sumo_files()

@@ -11,7 +11,7 @@ from memphis_sumo import cli
 from memphis_sumo.envs.actions import LEFT, STRAIGHT
 from memphis_sumo.envs.render import CAR_RGB, OBSTACLE_RGB, RAY_RGB, ROAD_RGB, TRAIL_RGB
 from memphis_sumo.envs.track_env import MemphisTrackEnv
-from memphis_sumo.sim.synthetic import ring_track
+from memphis_sumo.track.synthetic import ring_track
 
 
 @pytest.fixture(scope="module")

@@ -14,7 +14,7 @@ from memphis_sumo.envs.track_env import MemphisTrackEnv
 from memphis_sumo.envs.traffic_config import TrafficConfig
 from memphis_sumo.envs.traffic_env import MemphisTrafficEnv
 from memphis_sumo.errors import UserError
-from memphis_sumo.scenario import ExternalNetwork, load_scenario
+from memphis_sumo.scenario import ExternalNetwork, load_scenario, make_env
 from memphis_sumo.sumo import locate
 
 BUNDLED = ("campus_loop", "light_traffic", "rush_hour")
@@ -83,7 +83,7 @@ def test_traffic_config_validation():
 
 
 def test_campus_loop_makes_the_plain_track_env():
-    env = load_scenario(paths.SCENARIOS_DIR / "campus_loop.toml").make_env()
+    env = make_env(load_scenario(paths.SCENARIOS_DIR / "campus_loop.toml"))
     try:
         assert type(env) is MemphisTrackEnv
         obs, info = env.reset(seed=0)
@@ -132,7 +132,7 @@ def test_scenario_on_any_sumo_net(grid_scenario):
     s = load_scenario(grid_scenario)
     assert isinstance(s.network, ExternalNetwork)
     assert s.network.net_file == grid_scenario.parent / "grid.net.xml"
-    env = s.make_env()
+    env = make_env(s)
     try:
         assert isinstance(env, MemphisTrafficEnv)
         obs, info = env.reset(seed=0)

@@ -12,13 +12,9 @@ from hypothesis import strategies as st
 from memphis_sumo import paths
 from memphis_sumo.config import load_toml
 from memphis_sumo.errors import UserError
+from memphis_sumo.sim.progress import progress_batch, progress_kernel
 from memphis_sumo.sumo.locate import binary
-from memphis_sumo.track.circuit import (
-    Circuit,
-    build_circuit,
-    progress_batch,
-    progress_kernel,
-)
+from memphis_sumo.track.circuit import Circuit, build_circuit
 from memphis_sumo.track.netdata import read_net
 from memphis_sumo.track.raster import rasterise_net
 

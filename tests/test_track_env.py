@@ -13,8 +13,8 @@ import memphis_sumo  # noqa: F401  (registers the envs)
 from memphis_sumo.envs.actions import LEFT, RIGHT, STRAIGHT
 from memphis_sumo.envs.track_env import MemphisTrackEnv, TrackEnvConfig
 from memphis_sumo.errors import UserError
-from memphis_sumo.sim.synthetic import ring_track
 from memphis_sumo.track import ensure_track
+from memphis_sumo.track.synthetic import ring_track
 
 
 @pytest.fixture(scope="module")

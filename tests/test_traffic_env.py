@@ -15,7 +15,7 @@ import pytest
 from memphis_sumo import paths
 from memphis_sumo.envs.actions import LEFT, STRAIGHT
 from memphis_sumo.envs.traffic_env import EGO_ID, FASTER, SLOWER, MemphisTrafficEnv
-from memphis_sumo.scenario import load_scenario
+from memphis_sumo.scenario import load_scenario, make_env, make_traffic_vector_env
 from memphis_sumo.sim import batch
 from memphis_sumo.sumo.backend import live_sumo_pids
 
@@ -34,7 +34,7 @@ def make(scenario, **traffic_changes):
         scenario = dataclasses.replace(
             scenario, traffic=dataclasses.replace(scenario.traffic, **traffic_changes)
         )
-    return scenario.make_env()
+    return make_env(scenario)
 
 
 _DIST: dict[int, np.ndarray] = {}
@@ -277,7 +277,7 @@ def test_gymnasium_make_with_a_scenario_file():
 
 
 def test_two_traffic_envs_in_parallel_subprocesses(scenario):
-    vec = scenario.make_vector_env(2, seed=20)
+    vec = make_traffic_vector_env(scenario, 2, seed=20)
     try:
         obs, infos = vec.reset(seed=[1, 2])
         assert obs.shape == (2, 7)

@@ -28,7 +28,6 @@ def _config(algo="dqn", episodes=30, seed=0, **agent) -> TrainConfig:
         episodes=episodes,
         eval_every_steps=200,
         eval_episodes=2,
-        env_id="CartPole-v1",
     )
 
 

@@ -14,10 +14,10 @@ import pytest
 
 from memphis_sumo.agents.algorithms import make_config
 from memphis_sumo.agents.checkpoint import load_checkpoint, load_policy
-from memphis_sumo.agents.envs import env_factories
 from memphis_sumo.agents.evaluate import evaluate_policy, summarise
 from memphis_sumo.agents.train import TrainConfig, load_history, train
 from memphis_sumo.cli import main
+from memphis_sumo.scenario import env_factories
 
 
 def _train(out, algo="modified-dqn", steps=700, seed=0, num_envs=1, **env):

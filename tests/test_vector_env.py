@@ -11,7 +11,7 @@ import memphis_sumo  # noqa: F401
 from memphis_sumo.envs.actions import LEFT, STRAIGHT
 from memphis_sumo.envs.track_env import MemphisTrackEnv
 from memphis_sumo.envs.vector_env import MemphisTrackVectorEnv
-from memphis_sumo.sim.synthetic import ring_track
+from memphis_sumo.track.synthetic import ring_track
 
 
 @pytest.fixture(scope="module")

@@ -23,12 +23,12 @@ import numpy as np
 
 from memphis_sumo.agents.algorithms import LEARNING_ALGOS, make_config
 from memphis_sumo.agents.checkpoint import load_checkpoint, load_policy
-from memphis_sumo.agents.envs import env_factories
 from memphis_sumo.agents.evaluate import evaluate_policy, summarise
 from memphis_sumo.agents.priority import PriorityPolicy
 from memphis_sumo.agents.train import TrainConfig, load_history, train
 from memphis_sumo.atomic import atomic_directory, atomic_write_bytes
 from memphis_sumo.config import to_dict
+from memphis_sumo.scenario import env_factories
 
 log = logging.getLogger(__name__)
 

@@ -155,7 +155,7 @@ def evaluate_batched(
     return results
 
 
-def batched_twin(env: gym.Env, num_envs: int) -> gym.vector.VectorEnv | None:
+def vector_env_like(env: gym.Env, num_envs: int) -> gym.vector.VectorEnv | None:
     """A `MemphisTrackVectorEnv` of `num_envs` cars with `env`'s config and track, or None when
     `env` is not the plain track env (a traffic env's cars share one traffic: no twin)."""
     from memphis_sumo.envs.track_env import MemphisTrackEnv

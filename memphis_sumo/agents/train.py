@@ -18,8 +18,6 @@ is not bit-identical to an uninterrupted run).
 
 from __future__ import annotations
 
-import csv
-import json
 import logging
 import math
 import time
@@ -32,55 +30,29 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-from memphis_sumo.agents.algorithms import (
-    AgentConfig,
-    bootstrap_network,
-    epsilon_at,
-    make_optimizer,
-    select_actions,
-    update,
+from memphis_sumo.agents.algorithms import AgentConfig, GreedyPolicy, epsilon_at
+from memphis_sumo.agents.checkpoint import load_checkpoint, model_payload
+from memphis_sumo.agents.evaluate import Policy
+from memphis_sumo.agents.learner import Learner
+from memphis_sumo.agents.priority import PriorityPolicy, priority_actions
+from memphis_sumo.agents.run_log import EpisodeLog, rows_from_table
+from memphis_sumo.agents.run_state import (
+    Budget,
+    Counters,
+    EpisodeTracker,
+    TrainProgress,
+    info_array,
+    load_resume_state,
+    refuse_existing_run,
+    save_last,
+    write_config_record,
 )
-from memphis_sumo.agents.buffer import ReplayBuffer, batch_from_arrays
-from memphis_sumo.agents.checkpoint import (
-    config_from_payload,
-    load_checkpoint,
-    model_payload,
-    save_checkpoint,
-)
-from memphis_sumo.agents.evaluate import (
-    EpisodeResult,
-    batched_twin,
-    evaluate_batched,
-    evaluate_policy,
-    score,
-    summarise,
-)
-from memphis_sumo.agents.networks import NumpyActor, QNetwork
-from memphis_sumo.agents.priority import priority_actions
-from memphis_sumo.atomic import atomic_write_bytes
+from memphis_sumo.agents.selection import BestModelKeeper
 from memphis_sumo.config import to_dict
 from memphis_sumo.errors import UserError
+from memphis_sumo.scenario.factories import EnvFactory, VecFactory
 
 log = logging.getLogger(__name__)
-
-CSV_FIELDS = (
-    "episode",
-    "global_step",
-    "reward",
-    "length",
-    "epsilon",
-    "lap_completed",
-    "progress",
-    "distance_m",
-    "crashed",
-    "loss",
-    "elapsed_s",
-)
-
-EVAL_BATCH = 100  # most cars per batched evaluation round (more episodes: several rounds)
-
-EnvFactory = Callable[[], gym.Env]
-VecFactory = Callable[[int], gym.vector.VectorEnv]
 
 
 @dataclass(frozen=True)
@@ -101,7 +73,6 @@ class TrainConfig:
     confirm_episodes: int = 200
     eval_seed: int = 10_000  # evaluation episode k uses seed eval_seed + k
     scenario: str | None = None  # scenario file the env came from (recorded only)
-    env_id: str = "MemphisTrack-v0"
     env_options: dict[str, Any] = field(default_factory=dict)  # env overrides (recorded only)
     torch_threads: int = 1
 
@@ -146,398 +117,263 @@ def train(
     Periodic greedy evaluations (for best.pt) run on `make_eval_env()` (default: `make_env()`),
     e.g. full-length episodes while training uses short ones. `on_evaluation(report)` is called
     after each with its first `eval_episodes`' summary plus `episode`, `global_step`, `score`
-    (e.g. to report to a sweep scheduler).
+    (e.g. to report to a sweep scheduler). The rule-based `priority` algo learns nothing: its
+    episodes are logged by `log_rule_policy` instead.
     """
     config.validate()
     cfg = config.agent
-    flags = cfg.flags
-    out_dir = Path(out_dir)
-    torch.set_num_threads(config.torch_threads)
+    run = _Session(config, Path(out_dir), make_env, make_vec, make_eval_env, resume, on_evaluation)
+    if cfg.algo == "priority":
+        return log_rule_policy(run, progress_bar)
+    learner = Learner(cfg, run.obs_size, run.n_actions, config.seed)
+    if run.saved is not None:
+        learner.load_state_dict(run.saved["q_network"], run.saved["training"])
+    run.open_log()
+    policy = GreedyPolicy(learner.q_net, cfg)
 
-    # ---- a run directory holds one run: resume it, or refuse to overwrite it ----------------
-    if resume:
-        state = _load_resume_state(out_dir, config)
-    elif (out_dir / "last.pt").exists():
-        raise UserError(f"{out_dir}: already holds a run (last.pt); use --resume or another --out")
+    def model() -> dict[str, Any]:
+        return model_payload(cfg, learner.q_net, run.obs_size)
 
-    # ---- envs: a vector env for training, a single env for greedy evaluation --------------
-    if make_vec is not None:
-        envs = make_vec(config.num_envs)
-    else:
-        envs = gym.vector.SyncVectorEnv([make_env] * config.num_envs)
-    mode = envs.metadata.get("autoreset_mode", gym.vector.AutoresetMode.NEXT_STEP)
-    if str(getattr(mode, "value", mode)) != gym.vector.AutoresetMode.NEXT_STEP.value:
-        raise UserError(f"vector env autoreset mode {mode!r}: expected next-step autoreset")
-    eval_env = (make_eval_env or make_env)()
-    # the same evaluation, all episodes side by side, where the eval env is the plain track env
-    eval_vecs: dict[int, gym.vector.VectorEnv | None] = {}  # by number of cars; None: no twin
-    obs_size = int(np.prod(envs.single_observation_space.shape))
-    n_actions = int(envs.single_action_space.n)
+    obs = run.reset_envs()
+    progress = TrainProgress(run.budget, run.counters, cfg.algo, progress_bar)
+    reset_step = np.zeros(config.num_envs, dtype=bool)  # next-step autoreset: only a reset
+    while not run.done:
+        # act: epsilon-greedy on Q (+ the priority factor for the modified DQN)
+        epsilon = epsilon_at(cfg, run.counters.episode, run.counters.global_step)
+        actions = learner.act(obs, epsilon)
+        next_obs, rewards, terminated, truncated, infos = run.envs.step(actions)
 
-    # ---- agent: online + target network, optimizer, replay memory, RNGs -------------------
-    torch.manual_seed(config.seed)
-    rng = np.random.default_rng(config.seed)
-    q_net = QNetwork(obs_size, n_actions, cfg.hidden_sizes, cfg.input_transform)
-    target_net = QNetwork(obs_size, n_actions, cfg.hidden_sizes, cfg.input_transform)
-    target_net.load_state_dict(q_net.state_dict())
-    target_net.requires_grad_(False)
-    bootstrap_net = bootstrap_network(flags, q_net, target_net)
-    actor = NumpyActor(q_net)
-    optimizer = make_optimizer(q_net, cfg.learning_rate)
-    buffer = ReplayBuffer(cfg.buffer_capacity, obs_size, seed=config.seed + 1)
-
-    episode, global_step, elapsed_before = 0, 0, 0.0
-    best_score, history = -math.inf, []
-    if resume:
-        q_net.load_state_dict(state["q_network"])
-        target_net.load_state_dict(state["training"]["target_network"])
-        optimizer.load_state_dict(state["training"]["optimizer"])
-        buffer.load_state_dict(state["training"]["buffer"])
-        tr = state["training"]
-        episode, global_step = int(tr["episode"]), int(tr["global_step"])
-        elapsed_before, best_score = float(tr["elapsed_s"]), float(tr["best_score"])
-        history = history_from_tensor(tr["history"])
-        rng.bit_generator.state = tr["rng_numpy"]
-        torch.set_rng_state(tr["rng_torch"])
-    out_dir.mkdir(parents=True, exist_ok=True)
-    atomic_write_bytes(
-        out_dir / "config.json", json.dumps(_config_record(config), indent=2).encode()
-    )
-
-    # ---- logs: CSV rewritten from the saved history (so a resume never duplicates rows) ----
-    csv_file = (out_dir / "episodes.csv").open("w", newline="")
-    csv_writer = csv.DictWriter(csv_file, fieldnames=CSV_FIELDS)
-    csv_writer.writeheader()
-    csv_writer.writerows(history)
-    csv_file.flush()
-    from torch.utils.tensorboard import SummaryWriter
-
-    writer = SummaryWriter(str(out_dir / "tb"), purge_step=global_step if resume else None)
-
-    def save_last() -> None:
-        payload = model_payload(cfg, None if cfg.algo == "priority" else q_net, obs_size)
-        payload["train_config"] = to_dict(config)
-        payload["training"] = {
-            "target_network": target_net.state_dict(),
-            "optimizer": optimizer.state_dict(),
-            "buffer": buffer.state_dict(),
-            "episode": episode,
-            "global_step": global_step,
-            "elapsed_s": elapsed_before + (time.perf_counter() - start),
-            "best_score": best_score,
-            "history": torch.from_numpy(history_array.rows()),
-            "rng_numpy": rng.bit_generator.state,
-            "rng_torch": torch.get_rng_state(),
-        }
-        save_checkpoint(out_dir / "last.pt", payload)
-
-    def run_evaluation(policy, episodes: int, first_seed: int) -> list[EpisodeResult]:
-        cars = min(episodes, EVAL_BATCH)
-        if cars not in eval_vecs:
-            eval_vecs[cars] = batched_twin(eval_env, cars)
-        vec = eval_vecs[cars]
-        if vec is None:  # e.g. a traffic env: one episode after another
-            return evaluate_policy(policy, eval_env, episodes, first_seed)
-        return evaluate_batched(policy, vec, episodes, first_seed)
-
-    def evaluate_and_keep_best() -> None:
-        nonlocal best_score
-        if config.eval_episodes == 0:
-            return
-        policy = _acting_policy(q_net, cfg)
-        results = run_evaluation(policy, config.eval_episodes, config.eval_seed)
-        summary = summarise(results)
-        writer.add_scalar("eval/lap_completion_rate", summary["lap_completion_rate"], global_step)
-        writer.add_scalar("eval/mean_progress", summary["mean_progress"], global_step)
-        writer.add_scalar("eval/mean_reward", summary["mean_reward"], global_step)
-        if on_evaluation is not None:
-            report = {k: v for k, v in summary.items() if k != "per_episode"}
-            on_evaluation(
-                {**report, "episode": episode, "global_step": global_step, "score": score(summary)}
-            )
-        has_best = (out_dir / "best.pt").exists()
-        if config.confirm_episodes > 0 and (score(summary) > best_score or not has_best):
-            # a candidate for best.pt: the best of many 20-episode scores is an optimistic
-            # estimate, so it must hold up on more (fresh) episodes before it replaces the best
-            results += run_evaluation(
-                policy, config.confirm_episodes, config.eval_seed + config.eval_episodes
-            )
-            summary = summarise(results)
-            writer.add_scalar(
-                "eval/confirmed_lap_completion_rate", summary["lap_completion_rate"], global_step
-            )
-        now = score(summary)
-        if now > best_score or not has_best:
-            best_score = max(best_score, now)
-            payload = model_payload(cfg, None if cfg.algo == "priority" else q_net, obs_size)
-            payload["train_config"] = to_dict(config)
-            payload["eval"] = {k: v for k, v in summary.items() if k != "per_episode"}
-            payload["eval"]["episode"] = episode
-            payload["eval"]["global_step"] = global_step
-            save_checkpoint(out_dir / "best.pt", payload)
-
-    # ---- per-env episode accumulators ------------------------------------------------------
-    n = config.num_envs
-    ep_return = np.zeros(n)
-    ep_length = np.zeros(n, dtype=np.int64)
-    ep_lap = np.zeros(n, dtype=bool)
-    reset_step = np.zeros(n, dtype=bool)  # next-step autoreset: this step only resets the env
-    last_loss = math.nan
-    steps_owed = 0  # env steps since the last update (train_frequency)
-
-    reset_seed = config.seed + 1_000_003 * episode
-    obs, _ = envs.reset(seed=reset_seed)
-    start = time.perf_counter()
-    bar_steps, bar_time = global_step, start
-    budget_s = math.inf if config.max_minutes is None else config.max_minutes * 60.0
-    step_budget = config.max_env_steps
-    from tqdm.auto import tqdm
-
-    bar = tqdm(
-        total=config.episodes if config.max_minutes is None else None,  # time-bounded: a count
-        initial=episode,
-        desc=f"train {cfg.algo}",
-        unit="ep",
-        disable=not progress_bar,
-        mininterval=1.0,
-    )
-    laps_total = sum(int(row["lap_completed"]) for row in history)
-    history_array = _Rows(len(CSV_FIELDS))
-    for row in history:
-        history_array.append([row[k] for k in CSV_FIELDS])
-    next_eval_step = (global_step // config.eval_every_steps + 1) * config.eval_every_steps
-    done_training = episode >= config.episodes
-    while not done_training:
-        # -- act: epsilon-greedy on Q (+ priority factor), or the rule alone ----------------
-        epsilon = epsilon_at(cfg, episode, global_step)
-        if cfg.algo == "priority":
-            actions = priority_actions(obs, cfg.priority_margin)
-        else:
-            q_values = actor(obs)  # numpy forward pass on views of q_net's weights
-            actions = select_actions(q_values, obs, epsilon, rng, cfg)
-
-        next_obs, rewards, terminated, truncated, infos = envs.step(actions)
-
-        # -- store the real transitions (not the reset steps of next-step autoreset) --------
-        # Only a crash ends the return; an episode that ends on a completed lap (end_on_lap)
-        # is stored as truncated, so its value bootstraps like a time limit.
+        # store the real transitions (not the reset steps of next-step autoreset). Only a crash
+        # ends the return; a lap that ends the episode (end_on_lap) is stored as truncated, so
+        # its value bootstraps like a time limit.
         valid = ~reset_step
-        n_valid = int(valid.sum())
-        crashed = terminated & _info_array(infos, "collision", n, 1.0).astype(bool)
+        crashed = terminated & info_array(infos, "collision", config.num_envs, 1.0).astype(bool)
         cut = truncated | (terminated & ~crashed)
-        if n_valid and cfg.algo != "priority":
-            transitions = (
-                obs[valid],
-                actions[valid],
-                rewards[valid],
-                next_obs[valid],
-                crashed[valid],
+        n_valid = int(valid.sum())
+        if n_valid:
+            learner.store(
+                obs[valid], actions[valid], rewards[valid], next_obs[valid], crashed[valid],
                 cut[valid],
-            )
-            if flags.replay:
-                buffer.add(*transitions)
-            else:  # vanilla NN: learn online from this step's transitions
-                online_batch = batch_from_arrays(*transitions)
-                last_loss = update(
-                    q_net,
-                    q_net,
-                    optimizer,
-                    online_batch,
-                    gamma=cfg.gamma,
-                    double_q=False,
-                    loss=cfg.loss,
-                    max_grad_norm=cfg.max_grad_norm,
-                )
-        global_step += n_valid
+            )  # fmt: skip
+        run.counters.global_step += n_valid
 
-        # -- learn from replay every `train_frequency` env steps ------------------------------
-        if flags.replay and cfg.algo != "priority" and len(buffer) >= cfg.learning_starts:
-            steps_owed += n_valid
-            while steps_owed >= cfg.train_frequency:
-                steps_owed -= cfg.train_frequency
-                for _ in range(cfg.gradient_steps):
-                    last_loss = update(
-                        q_net,
-                        bootstrap_net,
-                        optimizer,
-                        buffer.sample(cfg.batch_size),
-                        gamma=cfg.gamma,
-                        double_q=flags.double_q,
-                        loss=cfg.loss,
-                        max_grad_norm=cfg.max_grad_norm,
-                    )
-        if (
-            flags.target_network
-            and cfg.target_sync_unit == "step"
-            and global_step // cfg.target_sync_interval
-            != (global_step - n_valid) // cfg.target_sync_interval
+        # learn from replay, then sync the target network
+        learner.learn(n_valid)
+        ended = run.end_episodes(valid, rewards, terminated, truncated, crashed, infos,
+                                 epsilon, learner.last_loss)  # fmt: skip
+        learner.sync_target(run.counters.global_step, n_valid, ended)
+
+        # log: evaluate for best.pt when due, checkpoint last.pt, progress bar, budgets
+        if ended:
+            run.after_episodes(policy, model, learner.state_dict())
+            progress.update(run.counters, run.log.last()["reward"], epsilon, run.log.laps)
+        run.check_step_budget()
+        reset_step = terminated | truncated
+        obs = next_obs
+    progress.close()
+    return run.finish(policy, model, learner.state_dict())
+
+
+def log_rule_policy(run: _Session, progress_bar: bool) -> TrainResult:
+    """The `priority` rule's episodes in the same logs as a training run (it learns nothing)."""
+    cfg = run.config.agent
+    policy = PriorityPolicy(run.obs_size, cfg.priority_margin)
+    run.open_log()
+
+    def model() -> dict[str, Any]:
+        return model_payload(cfg, None, run.obs_size)
+
+    obs = run.reset_envs()
+    progress = TrainProgress(run.budget, run.counters, cfg.algo, progress_bar)
+    reset_step = np.zeros(run.config.num_envs, dtype=bool)
+    while not run.done:
+        epsilon = epsilon_at(cfg, run.counters.episode, run.counters.global_step)
+        obs, rewards, terminated, truncated, infos = run.envs.step(
+            priority_actions(obs, cfg.priority_margin)
+        )
+        valid = ~reset_step
+        crashed = terminated & info_array(infos, "collision", run.config.num_envs, 1.0).astype(bool)
+        run.counters.global_step += int(valid.sum())
+        if run.end_episodes(
+            valid, rewards, terminated, truncated, crashed, infos, epsilon, math.nan
         ):
-            target_net.load_state_dict(q_net.state_dict())
+            run.after_episodes(policy, model, {})
+            progress.update(run.counters, run.log.last()["reward"], epsilon, run.log.laps)
+        run.check_step_budget()
+        reset_step = terminated | truncated
+    progress.close()
+    return run.finish(policy, model, {})
 
-        # -- episode bookkeeping ----------------------------------------------------------------
-        ep_return[valid] += rewards[valid]
-        ep_length[valid] += 1
-        ep_lap[valid] |= _info_array(infos, "lap_completed", n, False).astype(bool)[valid]
+
+class _Session:
+    """What a run's loop shares with every algorithm: the run directory and its resume state,
+    the envs, the counters and budgets, the episode log and the best-model keeper."""
+
+    def __init__(
+        self,
+        config: TrainConfig,
+        out_dir: Path,
+        make_env: EnvFactory,
+        make_vec: VecFactory | None,
+        make_eval_env: EnvFactory | None,
+        resume: bool,
+        on_evaluation: Callable[[dict[str, Any]], None] | None,
+    ) -> None:
+        self.config = config
+        self.out_dir = out_dir
+        torch.set_num_threads(config.torch_threads)
+        self.saved = load_resume_state(out_dir, config.agent) if resume else None
+        if not resume:
+            refuse_existing_run(out_dir)
+        self.envs = make_vec(config.num_envs) if make_vec is not None else None
+        if self.envs is None:
+            self.envs = gym.vector.SyncVectorEnv([make_env] * config.num_envs)
+        mode = self.envs.metadata.get("autoreset_mode", gym.vector.AutoresetMode.NEXT_STEP)
+        if str(getattr(mode, "value", mode)) != gym.vector.AutoresetMode.NEXT_STEP.value:
+            raise UserError(f"vector env autoreset mode {mode!r}: expected next-step autoreset")
+        self.eval_env = (make_eval_env or make_env)()
+        self.obs_size = int(np.prod(self.envs.single_observation_space.shape))
+        self.n_actions = int(self.envs.single_action_space.n)
+        self.budget = Budget(config.episodes, config.max_minutes, config.max_env_steps)
+        self.counters = Counters()
+        self.best_score = -math.inf
+        if self.saved is not None:
+            state = self.saved["training"]
+            self.counters.episode = int(state["episode"])
+            self.counters.global_step = int(state["global_step"])
+            self.counters.elapsed_before_s = float(state["elapsed_s"])
+            self.best_score = float(state["best_score"])
+        self.on_evaluation = on_evaluation
+        self.tracker = EpisodeTracker(config.num_envs)
+        self.done = self.budget.episodes_done(self.counters)
+        self._next_eval_step = self._eval_step_after(self.counters.global_step)
+
+    def open_log(self) -> None:
+        """config.json, episodes.csv (rewritten from the saved history) and TensorBoard."""
+        write_config_record(self.out_dir, self.config)
+        saved = None if self.saved is None else self.saved["training"]["history"]
+        resume_step = None if self.saved is None else self.counters.global_step
+        self.log = EpisodeLog(self.out_dir, saved, resume_step)
+        self.keeper = BestModelKeeper(
+            self.out_dir,
+            self.eval_env,
+            self.config.eval_episodes,
+            self.config.confirm_episodes,
+            self.config.eval_seed,
+            self.log,
+            self.best_score,
+            self.on_evaluation,
+        )
+
+    def reset_envs(self) -> np.ndarray:
+        """Reset the training envs (a resumed run re-seeds them past the episodes it did)."""
+        obs, _ = self.envs.reset(seed=self.config.seed + 1_000_003 * self.counters.episode)
+        self.counters.started = time.perf_counter()
+        return obs
+
+    def _eval_step_after(self, step: int) -> int:
+        every = self.config.eval_every_steps
+        return (step // every + 1) * every
+
+    def end_episodes(
+        self,
+        valid: np.ndarray,
+        rewards: np.ndarray,
+        terminated: np.ndarray,
+        truncated: np.ndarray,
+        crashed: np.ndarray,
+        infos: dict[str, Any],
+        epsilon: float,
+        loss: float,
+    ) -> range:
+        """Add this step to the running episodes and log those that ended; returns the
+        numbers of the episodes that ended (empty: none)."""
+        n = self.config.num_envs
+        self.tracker.add(valid, rewards, info_array(infos, "lap_completed", n, False).astype(bool))
         finished = (terminated | truncated) & valid
-        if finished.any():
-            progress = _info_array(infos, "progress", n, math.nan)
-            distance = _info_array(infos, "distance_m", n, math.nan)
-            loss_value = float(last_loss) if not isinstance(last_loss, float) else last_loss
-            for i in np.flatnonzero(finished):
-                episode += 1
-                row = {
-                    "episode": episode,
-                    "global_step": global_step,
-                    "reward": float(ep_return[i]),
-                    "length": int(ep_length[i]),
+        first = self.counters.episode + 1
+        if not finished.any():
+            return range(first, first)
+        progress = info_array(infos, "progress", n, math.nan)
+        distance = info_array(infos, "distance_m", n, math.nan)
+        for i in np.flatnonzero(finished):
+            self.counters.episode += 1
+            reward, length, lap = self.tracker.pop(i)
+            self.log.record(
+                {
+                    "episode": self.counters.episode,
+                    "global_step": self.counters.global_step,
+                    "reward": reward,
+                    "length": length,
                     "epsilon": round(epsilon, 6),
-                    "lap_completed": int(ep_lap[i]),
+                    "lap_completed": int(lap),
                     "progress": float(progress[i]),
                     "distance_m": float(distance[i]),
                     "crashed": int(crashed[i]),
-                    "loss": loss_value,
-                    "elapsed_s": round(elapsed_before + time.perf_counter() - start, 3),
+                    "loss": loss,
+                    "elapsed_s": round(self.counters.elapsed_s(), 3),
                 }
-                history.append(row)
-                history_array.append([row[k] for k in CSV_FIELDS])
-                csv_writer.writerow(row)
-                for key in ("reward", "length", "progress", "lap_completed", "epsilon"):
-                    writer.add_scalar(f"episode/{key}", row[key], global_step)
-                if not math.isnan(loss_value):
-                    writer.add_scalar("train/loss", loss_value, global_step)
-                laps_total += row["lap_completed"]
-                ep_return[i], ep_length[i], ep_lap[i] = 0.0, 0, False
-                if (
-                    flags.target_network
-                    and cfg.target_sync_unit == "episode"
-                    and episode % cfg.target_sync_interval == 0
-                ):
-                    target_net.load_state_dict(q_net.state_dict())
-                if episode >= config.episodes:
-                    break
-            if global_step >= next_eval_step:
-                evaluate_and_keep_best()
-                next_eval_step = (
-                    global_step // config.eval_every_steps + 1
-                ) * config.eval_every_steps
-            csv_file.flush()
-            save_last()
-            now = time.perf_counter()
-            bar.update(episode - bar.n)
-            bar.set_postfix(
-                reward=f"{history[-1]['reward']:.0f}",
-                eps=f"{epsilon:.3f}",
-                laps=laps_total,
-                sps=f"{(global_step - bar_steps) / max(now - bar_time, 1e-9):.0f}",
-                refresh=False,
             )
-            bar_steps, bar_time = global_step, now
-            elapsed = elapsed_before + now - start
-            done_training = episode >= config.episodes or elapsed >= budget_s
-        if step_budget is not None and global_step >= step_budget:
-            done_training = True
-        reset_step = terminated | truncated
-        obs = next_obs
+            if self.budget.episodes_done(self.counters):
+                break
+        return range(first, self.counters.episode + 1)
 
-    bar.close()
-    evaluate_and_keep_best()
-    elapsed = elapsed_before + time.perf_counter() - start
-    save_last()
-    csv_file.close()
-    writer.close()
-    envs.close()
-    eval_env.close()
-    for vec in eval_vecs.values():
-        if vec is not None:
-            vec.close()
-    log.info(
-        "trained %s for %d episodes, %d steps, %.1f s", cfg.algo, episode, global_step, elapsed
-    )
-    return TrainResult(out_dir, episode, global_step, elapsed, best_score, history)
+    def after_episodes(
+        self, policy: Policy, model: Callable[[], dict[str, Any]], learner_state: dict[str, Any]
+    ) -> None:
+        """After a step that ended episodes: the periodic evaluation when due, last.pt, and
+        whether a budget is spent."""
+        if self.counters.global_step >= self._next_eval_step:
+            self._evaluate(policy, model, confirm=True)
+            self._next_eval_step = self._eval_step_after(self.counters.global_step)
+        self.log.flush()
+        self._save_last(model, learner_state)
+        self.done = self.budget.episodes_done(self.counters) or self.budget.time_is_up(
+            self.counters
+        )
 
+    def check_step_budget(self) -> None:
+        self.done = self.done or self.budget.steps_done(self.counters)
 
-INT_FIELDS = {"episode", "global_step", "length", "lap_completed", "crashed"}
+    def _evaluate(self, policy: Policy, model: Callable[[], dict[str, Any]], confirm: bool):
+        def payload() -> dict[str, Any]:
+            record = model()
+            record["train_config"] = to_dict(self.config)
+            return record
 
+        c = self.counters
+        self.keeper.evaluate(policy, payload, c.episode, c.global_step, confirm=confirm)
 
-class _Rows:
-    """A growing float64 table (the episode history), cheap to snapshot into a checkpoint."""
+    def _save_last(self, model: Callable[[], dict[str, Any]], learner_state: dict[str, Any]):
+        save_last(
+            self.out_dir, model(), self.config, self.counters, self.keeper.best_score,
+            self.log.table(), learner_state,
+        )  # fmt: skip
 
-    def __init__(self, width: int) -> None:
-        self.data = np.zeros((256, width))
-        self.n = 0
-
-    def append(self, values: list[float]) -> None:
-        if self.n == len(self.data):
-            self.data = np.concatenate([self.data, np.zeros_like(self.data)])
-        self.data[self.n] = values
-        self.n += 1
-
-    def rows(self) -> np.ndarray:
-        return self.data[: self.n].copy()
-
-
-def history_from_tensor(table: torch.Tensor) -> list[dict[str, Any]]:
-    """Episode rows (CSV_FIELDS) from the `(episodes, fields)` table saved in last.pt."""
-    rows = []
-    for values in table.tolist():
-        row = dict(zip(CSV_FIELDS, values, strict=True))
-        for key in INT_FIELDS:
-            row[key] = int(row[key])
-        rows.append(row)
-    return rows
+    def finish(
+        self, policy: Policy, model: Callable[[], dict[str, Any]], learner_state: dict[str, Any]
+    ) -> TrainResult:
+        """The final evaluation (without confirmation episodes once the time budget is spent:
+        the budget counts it), last.pt, and closing everything."""
+        self._evaluate(policy, model, confirm=not self.budget.time_is_up(self.counters))
+        self._save_last(model, learner_state)
+        self.log.close()
+        self.envs.close()
+        self.keeper.close()
+        c = self.counters
+        log.info(
+            "trained %s for %d episodes, %d steps, %.1f s",
+            self.config.agent.algo, c.episode, c.global_step, c.elapsed_s(),
+        )  # fmt: skip
+        return TrainResult(
+            self.out_dir, c.episode, c.global_step, c.elapsed_s(), self.keeper.best_score,
+            self.log.rows(),
+        )  # fmt: skip
 
 
 def load_history(path: Path) -> list[dict[str, Any]]:
     """The episode history of a run checkpoint (`last.pt`)."""
-    from memphis_sumo.agents.checkpoint import load_checkpoint
-
     payload = load_checkpoint(Path(path))
     if "training" not in payload:
         raise UserError(f"{path}: a model file, not a run checkpoint (no training history)")
-    return history_from_tensor(payload["training"]["history"])
-
-
-def _acting_policy(q_net: QNetwork, cfg: AgentConfig):
-    """The greedy policy of the net being trained (or the rule, for `priority`)."""
-    from memphis_sumo.agents.algorithms import GreedyPolicy
-    from memphis_sumo.agents.priority import PriorityPolicy
-
-    if cfg.algo == "priority":
-        return PriorityPolicy(q_net.obs_size, cfg.priority_margin)
-    policy = GreedyPolicy(q_net, cfg)
-    return policy
-
-
-def _info_array(infos: dict[str, Any], key: str, n: int, default: float) -> np.ndarray:
-    """A per-env array from vector-env infos (`default` where an env did not report `key`)."""
-    if key not in infos:
-        return np.full(n, default, dtype=np.float64)
-    values = np.asarray(infos[key], dtype=np.float64)
-    mask = np.asarray(infos.get(f"_{key}", np.ones(n, dtype=bool)), dtype=bool)
-    return np.where(mask, values, default)
-
-
-def _config_record(config: TrainConfig) -> dict[str, Any]:
-    """The resolved config as saved in config.json (with the algorithm's flags spelled out)."""
-    record = to_dict(config)
-    record["agent"]["flags"] = config.agent.flags._asdict()
-    return record
-
-
-def _load_resume_state(out_dir: Path, config: TrainConfig) -> dict[str, Any]:
-    """`last.pt` of `out_dir`, checked to belong to the same algorithm and agent config."""
-    path = out_dir / "last.pt"
-    if not path.exists():
-        raise UserError(f"{path}: nothing to resume (no checkpoint in {out_dir})")
-    payload = load_checkpoint(path)
-    if "training" not in payload:
-        raise UserError(f"{path}: a model file, not a run checkpoint (no training state)")
-    saved = config_from_payload(payload, path)
-    if saved != config.agent:
-        diff = [
-            f"{k}={getattr(saved, k)!r} (now {getattr(config.agent, k)!r})"
-            for k in to_dict(saved)
-            if getattr(saved, k) != getattr(config.agent, k)
-        ]
-        raise UserError(f"{path}: saved run has a different agent config: {', '.join(diff[:3])}")
-    return payload
+    return rows_from_table(payload["training"]["history"])

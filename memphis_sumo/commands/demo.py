@@ -71,7 +71,7 @@ def run(args: argparse.Namespace) -> int:
 
     from memphis_sumo.atomic import atomic_directory, atomic_write_bytes
     from memphis_sumo.errors import UserError
-    from memphis_sumo.scenario import load_scenario
+    from memphis_sumo.scenario import load_scenario, make_env
 
     if not args.train_minutes > 0:
         raise UserError(f"--train-minutes: expected a positive number, got {args.train_minutes}")
@@ -90,7 +90,6 @@ def run(args: argparse.Namespace) -> int:
 
     from memphis_sumo.agents.algorithms import make_config
     from memphis_sumo.agents.checkpoint import load_policy
-    from memphis_sumo.agents.envs import env_factories
     from memphis_sumo.agents.evaluate import evaluate_policy, run_episode, summarise
     from memphis_sumo.agents.priority import PriorityPolicy
     from memphis_sumo.agents.train import TrainConfig, train
@@ -98,6 +97,7 @@ def run(args: argparse.Namespace) -> int:
     from memphis_sumo.report.plots import reward_curves, trajectory_plot
     from memphis_sumo.report.table import evaluation_table
     from memphis_sumo.report.traffic_report import run_traffic_episodes, summarise_traffic
+    from memphis_sumo.scenario import env_factories
     from memphis_sumo.sumo.build import BuildConfig, build_network
     from memphis_sumo.track.build import RasteriseConfig, ensure_track
 
@@ -178,7 +178,7 @@ def run(args: argparse.Namespace) -> int:
             f"driving the trained model in SUMO traffic: {scenario.name} "
             f"({args.traffic_episodes} episodes, then the priority rule on the same seeds)",
         )
-        env = scenario.make_env(render_mode="rgb_array", render_view="follow")
+        env = make_env(scenario, render_mode="rgb_array", render_view="follow")
         try:
             runs, rate = run_traffic_episodes(
                 policy, env, args.traffic_episodes, TRAFFIC_SEED, video=tmp / "traffic.gif"
@@ -190,7 +190,7 @@ def run(args: argparse.Namespace) -> int:
             runs, scenario=str(args.traffic_scenario), scenario_name=scenario.name,
             policy=str(model.name), backend=backend, env_steps_per_s=rate,
         )  # fmt: skip
-        env = scenario.make_env()
+        env = make_env(scenario)
         try:
             base_runs, _ = run_traffic_episodes(
                 PriorityPolicy(int(env.observation_space.shape[0])),

@@ -48,11 +48,11 @@ def run(args: argparse.Namespace) -> int:
     import json
 
     from memphis_sumo.agents.checkpoint import load_policy
-    from memphis_sumo.agents.envs import env_factories
     from memphis_sumo.agents.evaluate import evaluate_policy, summarise
     from memphis_sumo.atomic import atomic_write_bytes
     from memphis_sumo.errors import UserError
     from memphis_sumo.report.table import evaluation_table
+    from memphis_sumo.scenario import env_factories
 
     if args.episodes < 1:
         raise UserError(f"--episodes: expected an integer >= 1, got {args.episodes}")

@@ -96,7 +96,7 @@ def run(args: argparse.Namespace) -> int:
         summarise_traffic,
         traffic_table,
     )
-    from memphis_sumo.scenario import load_scenario
+    from memphis_sumo.scenario import load_scenario, make_env
     from memphis_sumo.sumo.backend import check_backend_name
 
     if args.episodes < 1:
@@ -116,7 +116,8 @@ def run(args: argparse.Namespace) -> int:
         )
     print(f"scenario {scenario.name}: {scenario.description}")
     print("preparing the network and the track (cached after the first run) ...")
-    env = scenario.make_env(
+    env = make_env(
+        scenario,
         render_mode="rgb_array" if args.video is not None else None,
         backend=args.backend,
         gui=True if args.gui else None,

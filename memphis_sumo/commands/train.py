@@ -103,9 +103,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from memphis_sumo.agents.algorithms import make_config
-    from memphis_sumo.agents.envs import env_factories
     from memphis_sumo.agents.train import TrainConfig, train
     from memphis_sumo.errors import UserError
+    from memphis_sumo.scenario import env_factories
 
     if args.episodes is None:
         args.episodes = 1000 if args.max_minutes is None else 10**9

@@ -12,7 +12,7 @@ import math
 import numpy as np
 
 from memphis_sumo.envs.actions import LEFT, RIGHT, STRAIGHT
-from memphis_sumo.track.circuit import progress_kernel
+from memphis_sumo.sim.progress import progress_kernel
 
 
 class PurePursuit:

@@ -12,7 +12,6 @@ rectangles. A SUMO failure ends the episode (truncated, `info['sumo_error']`); t
 
 from __future__ import annotations
 
-import dataclasses
 import hashlib
 import json
 import logging
@@ -39,7 +38,6 @@ from memphis_sumo.sumo.backend import (
     VAR_WIDTH,
     Backend,
     SumoError,
-    check_backend_name,
     sumo_args,
 )
 
@@ -85,49 +83,20 @@ def warm_state_file(args: list[str], warm_steps: int) -> Path:
 
 
 class MemphisTrafficEnv(MemphisTrackEnv):
-    """The ray-sensor car in SUMO traffic. Build from a scenario (file, Scenario or None for
-    the default light-traffic scenario), or from explicit `net_file`/`routes_file`/configs."""
+    """The ray-sensor car in SUMO traffic, from resolved configs: SUMO's net and routes, the
+    [traffic] config, and the track env's config (`memphis_sumo.scenario.make_env` builds one
+    from a scenario file). `overrides` are TrackEnvConfig fields."""
 
     def __init__(
         self,
-        scenario: Any = None,
-        render_mode: str | None = None,
-        *,
-        net_file: str | Path | None = None,
-        routes_file: str | Path | None = None,
-        traffic: TrafficConfig | None = None,
+        net_file: str | Path,
+        routes_file: str | Path | None,
+        traffic: TrafficConfig,
         config: TrackEnvConfig | None = None,
+        render_mode: str | None = None,
         track: Any = None,
-        backend: str | None = None,
-        gui: bool | None = None,
-        sumo_seed: int | None = None,
         **overrides: Any,
     ) -> None:
-        if net_file is None:
-            from memphis_sumo.scenario import Scenario, default_scenario_path, load_scenario
-
-            if scenario is None:
-                scenario = default_scenario_path()
-            if not isinstance(scenario, Scenario):
-                scenario = load_scenario(Path(scenario))
-            files = scenario.sumo_files()
-            net_file, routes_file = files.net_file, files.routes_file
-            traffic = traffic or scenario.traffic_config()
-            config = config or scenario.env_config()
-            if traffic.duration_s is None and files.end_s is not None:
-                traffic = dataclasses.replace(traffic, duration_s=files.end_s)
-        traffic = traffic or TrafficConfig()
-        changes: dict[str, Any] = {}
-        if backend is not None:
-            changes["backend"] = check_backend_name(backend)
-        if gui is not None:
-            changes["gui"] = gui
-            if gui and backend is None:
-                changes["backend"] = "traci"
-        if sumo_seed is not None:
-            changes["sumo_seed"] = int(sumo_seed)
-        if changes:
-            traffic = dataclasses.replace(traffic, **changes)
         try:
             traffic.validate()
         except ValueError as exc:

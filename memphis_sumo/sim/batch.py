@@ -21,8 +21,8 @@ import numpy as np
 from memphis_sumo.sim.collision import footprint_hits_mask, rect_hits_obstacle
 from memphis_sumo.sim.cone import sector_of_angle
 from memphis_sumo.sim.kinematics import STEER_SIGN, advance
+from memphis_sumo.sim.progress import progress_kernel
 from memphis_sumo.sim.rays import clip_by_obstacles, trace_rays
-from memphis_sumo.track.circuit import progress_kernel
 
 # state columns
 X, Y, H, S, PROGRESS, DIST = range(6)

@@ -16,8 +16,8 @@ import numpy as np
 from memphis_sumo.errors import UserError
 from memphis_sumo.sim import batch
 from memphis_sumo.sim.maps import cached_track_maps
+from memphis_sumo.sim.progress import progress_kernel
 from memphis_sumo.sim.rays import EMPTY_OBSTACLES
-from memphis_sumo.track.circuit import progress_kernel
 
 
 @dataclass(frozen=True)

@@ -13,7 +13,7 @@ from memphis_sumo.track.build import (
     load_track,
     rasterise,
 )
-from memphis_sumo.track.circuit import Circuit, progress_batch, progress_kernel
+from memphis_sumo.track.circuit import Circuit
 from memphis_sumo.track.geo import GeoReference, GeoTransform
 
 load_track_dir = load_track
@@ -27,7 +27,5 @@ __all__ = [
     "ensure_track",
     "load_track",
     "load_track_dir",
-    "progress_batch",
-    "progress_kernel",
     "rasterise",
 ]

@@ -22,7 +22,6 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
-import numba
 import numpy as np
 
 from memphis_sumo.errors import UserError
@@ -34,59 +33,6 @@ log = logging.getLogger(__name__)
 VIA_MAX_DISTANCE_M = 50.0  # a via point farther than this from every edge is off the network
 VIA_SNAP_TOLERANCE_M = 3.0
 JUNCTION_PIVOT_MAX_M = 30.0  # pivot turns on the junction centre when it is this close  # edges this much farther than the nearest still count as candidates
-
-
-# --- progress kernels ---------------------------------------------------------------------
-
-
-@numba.njit(cache=True, nogil=True)
-def progress_kernel(cx, cy, s_cum, x, y, hint_index, window):  # pragma: no cover - numba
-    """Arc length of (x, y)'s projection on the closed polyline (cx, cy), and its segment.
-
-    Searches segments `hint_index - window .. hint_index + window` (wrapping around the loop),
-    so a per-step call costs O(window); `hint_index < 0` searches all segments (use at reset).
-    Units are whatever cx/cy/s_cum/x/y share (metres or pixels). Returns `(s, index)` with
-    `0 <= s < length` and `index` the segment to pass as the next hint. Runs once per car and
-    step, so the loop keeps to squared distances and one division per segment.
-    """
-    n_seg = len(cx) - 1
-    if hint_index < 0 or 2 * window + 1 >= n_seg:
-        i, count = 0, n_seg
-    else:
-        i, count = hint_index - window, 2 * window + 1
-        if i < 0:
-            i += n_seg
-    best_d2 = np.inf
-    best_t = 0.0
-    best_i = 0
-    for _ in range(count):
-        dx = cx[i + 1] - cx[i]
-        dy = cy[i + 1] - cy[i]
-        seg2 = dx * dx + dy * dy
-        t = 0.0
-        if seg2 > 0.0:
-            t = min(1.0, max(0.0, ((x - cx[i]) * dx + (y - cy[i]) * dy) / seg2))
-        ex = x - cx[i] - t * dx
-        ey = y - cy[i] - t * dy
-        d2 = ex * ex + ey * ey
-        if d2 < best_d2:
-            best_d2, best_t, best_i = d2, t, i
-        i += 1
-        if i == n_seg:
-            i = 0
-    s = s_cum[best_i] + best_t * (s_cum[best_i + 1] - s_cum[best_i])
-    if s >= s_cum[n_seg]:
-        s -= s_cum[n_seg]
-    return s, best_i
-
-
-@numba.njit(cache=True, nogil=True)
-def progress_batch(cx, cy, s_cum, xs, ys, hints, window, out_s, out_index):  # pragma: no cover
-    """`progress_kernel` for N cars: fills out_s[N] and out_index[N] (also the next hints)."""
-    for n in range(len(xs)):
-        s, i = progress_kernel(cx, cy, s_cum, xs[n], ys[n], hints[n], window)
-        out_s[n] = s
-        out_index[n] = i
 
 
 # --- the circuit --------------------------------------------------------------------------

@@ -1,4 +1,4 @@
-"""Scenario files: one TOML naming every stage (network, track, env, traffic) of a run.
+"""Scenario files: parse and validate one TOML naming every stage (network, track, env, traffic) of a run.
 
     name = "rush_hour"
     [network]  # memphis_sumo.sumo.build.BuildConfig fields (built on demand, cached) ...
@@ -53,7 +53,7 @@ class SumoFiles:
 
 @dataclass(frozen=True)
 class Scenario:
-    """A parsed scenario file; `make_env` builds the env it describes."""
+    """A parsed scenario file (data only: `memphis_sumo.scenario.factories` builds its envs)."""
 
     name: str
     description: str
@@ -89,39 +89,6 @@ class Scenario:
 
     def traffic_config(self) -> TrafficConfig:
         return self.traffic if self.traffic is not None else TrafficConfig(enabled=False)
-
-    def make_env(self, render_mode: str | None = None, seed: int | None = None, **overrides: Any):
-        """MemphisTrafficEnv when the scenario has traffic, else MemphisTrackEnv.
-
-        `seed` seeds SUMO's driver randomness (traffic envs); `overrides` are TrackEnvConfig
-        fields (e.g. random_spawn=True), plus `backend` and `gui` for traffic envs.
-        """
-        config = self.env_config()
-        if not self.has_traffic:
-            from memphis_sumo.envs.track_env import MemphisTrackEnv
-
-            return MemphisTrackEnv(config=config, render_mode=render_mode, **overrides)
-        from memphis_sumo.envs.traffic_env import MemphisTrafficEnv
-
-        files = self.sumo_files()
-        traffic = self.traffic_config()
-        if traffic.duration_s is None and files.end_s is not None:
-            traffic = dataclasses.replace(traffic, duration_s=files.end_s)
-        return MemphisTrafficEnv(
-            render_mode=render_mode,
-            net_file=files.net_file,
-            routes_file=files.routes_file,
-            traffic=traffic,
-            config=config,
-            sumo_seed=seed,
-            **overrides,
-        )
-
-    def make_vector_env(self, num_envs: int, seed: int = 0, **kwargs: Any):
-        """`num_envs` envs of this scenario in subprocesses (libsumo: one sim per process)."""
-        from memphis_sumo.envs.traffic_vector import make_traffic_vector_env
-
-        return make_traffic_vector_env(self, num_envs, seed=seed, **kwargs)
 
 
 def _resolve(base: Path, value: Any) -> Any:
@@ -160,10 +127,7 @@ def _network(data: Any, base: Path, where: str, stem: str) -> Any:
 
 
 def _track(data: Any, net_file: Path, where: str) -> Any:
-    try:
-        from memphis_sumo.track import RasteriseConfig
-    except ImportError:  # the package may not re-export it
-        from memphis_sumo.track.build import RasteriseConfig
+    from memphis_sumo.track import RasteriseConfig
 
     if not isinstance(data, dict):
         raise UserError(f"{where}: expected a table, got {type(data).__name__}")

@@ -1,0 +1,115 @@
+"""The learning state of one DQN-family agent and its four moves: act, store, learn, sync.
+
+Holds the online and target networks, the optimizer, the replay memory and the exploration RNG;
+`AgentConfig.flags` decides replay vs online updates, target network vs none and double
+targets, so the training loop never asks which algorithm it runs.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+import torch
+
+from memphis_sumo.agents.algorithms import (
+    AgentConfig,
+    bootstrap_network,
+    make_optimizer,
+    select_actions,
+    update,
+)
+from memphis_sumo.agents.buffer import ReplayBuffer, batch_from_arrays
+from memphis_sumo.agents.networks import NumpyActor, QNetwork
+
+
+class Learner:
+    """Online + target Q-networks, Adam, replay memory and RNG, seeded from `seed`."""
+
+    def __init__(self, config: AgentConfig, obs_size: int, n_actions: int, seed: int) -> None:
+        self.config = config
+        self.flags = config.flags
+        torch.manual_seed(seed)
+        self.rng = np.random.default_rng(seed)
+        self.q_net = QNetwork(obs_size, n_actions, config.hidden_sizes, config.input_transform)
+        self.target_net = QNetwork(obs_size, n_actions, config.hidden_sizes, config.input_transform)
+        self.target_net.load_state_dict(self.q_net.state_dict())
+        self.target_net.requires_grad_(False)
+        self._bootstrap_net = bootstrap_network(self.flags, self.q_net, self.target_net)
+        self._actor = NumpyActor(self.q_net)  # numpy forward pass on views of q_net's weights
+        self.optimizer = make_optimizer(self.q_net, config.learning_rate)
+        self.buffer = ReplayBuffer(config.buffer_capacity, obs_size, seed=seed + 1)
+        self.last_loss = math.nan
+        self._steps_since_update = 0  # env steps not yet paid for by an update
+
+    def act(self, obs: np.ndarray, epsilon: float) -> np.ndarray:
+        """Epsilon-greedy actions on Q (plus the priority factor where the algo has one)."""
+        return select_actions(self._actor(obs), obs, epsilon, self.rng, self.config)
+
+    def store(self, *transitions: np.ndarray) -> None:
+        """Keep (obs, actions, rewards, next_obs, terminated, truncated) in the replay memory,
+        or, without replay (vanilla NN), learn from them at once."""
+        if self.flags.replay:
+            self.buffer.add(*transitions)
+        else:
+            self.last_loss = self._update(batch_from_arrays(*transitions), double_q=False)
+
+    def learn(self, new_steps: int) -> None:
+        """`gradient_steps` replay updates per `train_frequency` env steps, once the memory
+        holds `learning_starts` transitions."""
+        cfg = self.config
+        if not self.flags.replay or len(self.buffer) < cfg.learning_starts:
+            return
+        self._steps_since_update += new_steps
+        while self._steps_since_update >= cfg.train_frequency:
+            self._steps_since_update -= cfg.train_frequency
+            for _ in range(cfg.gradient_steps):
+                batch = self.buffer.sample(cfg.batch_size)
+                self.last_loss = self._update(batch, double_q=self.flags.double_q)
+
+    def sync_target(self, global_step: int, new_steps: int, episodes_ended: range) -> None:
+        """Copy the online weights into the target network when a sync interval (in env steps
+        or in episodes, `target_sync_unit`) was crossed by this step."""
+        cfg = self.config
+        if not self.flags.target_network:
+            return
+        every = cfg.target_sync_interval
+        if cfg.target_sync_unit == "step":
+            crossed = global_step // every != (global_step - new_steps) // every
+        else:
+            crossed = any(episode % every == 0 for episode in episodes_ended)
+        if crossed:
+            self.target_net.load_state_dict(self.q_net.state_dict())
+
+    def _update(self, batch: Any, double_q: bool) -> float:
+        cfg = self.config
+        loss = update(
+            self.q_net,
+            self._bootstrap_net,
+            self.optimizer,
+            batch,
+            gamma=cfg.gamma,
+            double_q=double_q,
+            loss=cfg.loss,
+            max_grad_norm=cfg.max_grad_norm,
+        )
+        return float(loss)
+
+    # -- checkpoints (the `training` part of last.pt) ---------------------------------------
+    def state_dict(self) -> dict[str, Any]:
+        return {
+            "target_network": self.target_net.state_dict(),
+            "optimizer": self.optimizer.state_dict(),
+            "buffer": self.buffer.state_dict(),
+            "rng_numpy": self.rng.bit_generator.state,
+            "rng_torch": torch.get_rng_state(),
+        }
+
+    def load_state_dict(self, q_network: dict[str, Any], training: dict[str, Any]) -> None:
+        self.q_net.load_state_dict(q_network)
+        self.target_net.load_state_dict(training["target_network"])
+        self.optimizer.load_state_dict(training["optimizer"])
+        self.buffer.load_state_dict(training["buffer"])
+        self.rng.bit_generator.state = training["rng_numpy"]
+        torch.set_rng_state(training["rng_torch"])
