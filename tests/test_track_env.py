@@ -50,7 +50,9 @@ def test_spaces_and_first_observation(ring):
         "heading_rad",
         "collision",
         "collision_type",
-        "reward_components",
+        "collision_code",
+        "reward_step",
+        "reward_crash",
     ):
         assert key in info
 
@@ -59,7 +61,7 @@ def test_rewards_crash_and_termination(ring):
     env = MemphisTrackEnv(track=ring)
     env.reset(seed=0)
     obs, r, term, trunc, info = env.step(STRAIGHT)
-    assert r == 5.0 and not term and not trunc and info["reward_components"]["step"] == 5.0
+    assert r == 5.0 and not term and not trunc and info["reward_step"] == 5.0
     total = 0.0
     for _ in range(200):  # turning left forever hits the inner wall of the ring
         obs, r, term, trunc, info = env.step(LEFT)
@@ -67,7 +69,8 @@ def test_rewards_crash_and_termination(ring):
         if term:
             break
     assert term and r == -20.0 and info["collision"] and info["collision_type"] == "road"
-    assert info["reward_components"] == {"step": 0.0, "crash": -20.0}
+    assert (info["reward_step"], info["reward_crash"]) == (0.0, -20.0)
+    assert info["collision_code"] == 1
 
 
 def test_steering_direction(ring):

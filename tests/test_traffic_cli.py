@@ -136,7 +136,7 @@ def test_video_writer_formats(tmp_path, suffix):
     import imageio.v3 as iio
     import numpy as np
 
-    from memphis_sumo.report.traffic_report import write_video
+    from memphis_sumo.report.video import write_video
 
     frames = [np.full((41, 39, 3), 25 * i, dtype=np.uint8) for i in range(6)]
     path = tmp_path / f"clip{suffix}"

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import json
 
-from memphis_sumo.agents.compare import CompareConfig, run_compare
+from memphis_sumo.experiments.compare import CompareConfig, run_compare
 from memphis_sumo.report.table import PAPER_RESULTS, comparison_table
 
 
@@ -17,7 +17,7 @@ def test_tiny_compare_writes_the_whole_report(tmp_path):
         eval_episodes=1,
     )
     messages: list[str] = []
-    report = run_compare(config, tmp_path, progress_bar=False, say=messages.append)
+    report = run_compare(config, tmp_path, progress_bar=False, print_status=messages.append)
     names = {p.name for p in report.iterdir()}
     assert {"report.md", "results.json", "reward_curves.png", "trajectory.png", "lap.gif"} <= names
     for png in ("reward_curves.png", "trajectory.png"):
@@ -30,7 +30,7 @@ def test_tiny_compare_writes_the_whole_report(tmp_path):
     assert any("best agent" in m for m in messages)
     # a second call reuses the finished runs instead of training again
     messages.clear()
-    run_compare(config, tmp_path, progress_bar=False, say=messages.append)
+    run_compare(config, tmp_path, progress_bar=False, print_status=messages.append)
     assert any("finished earlier" in m for m in messages)
 
 

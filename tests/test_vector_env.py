@@ -119,3 +119,21 @@ def test_rgb_frames(ring):
     venv.reset(seed=0)
     frames = venv.render()
     assert len(frames) == 2 and frames[0].shape == (127, 200, 3) and frames[0].dtype == np.uint8
+
+
+def test_batched_and_single_env_report_the_same_info(ring):
+    from memphis_sumo.envs.episode import INFO_KEYS
+
+    single = MemphisTrackEnv(track=ring, random_spawn=True)
+    vec = MemphisTrackVectorEnv(2, track=ring, random_spawn=True)
+    _, info = single.reset(seed=3)
+    _, infos = vec.reset(seed=3)
+    assert set(INFO_KEYS) <= set(info)
+    assert {k for k in infos if not k.startswith("_")} == set(INFO_KEYS)
+    for _ in range(300):  # drive both into the wall: the crash shows in both the same way
+        _, _, term, _, info = single.step(0)
+        _, _, terms, _, infos = vec.step(np.zeros(2, dtype=np.int64))
+        if term:
+            break
+    assert info["collision_type"] == "road" and info["collision_code"] == 1
+    assert infos["collision_type"][terms].tolist() == ["road"] * int(terms.sum())

@@ -47,15 +47,19 @@ class EpisodeResult:
         return data
 
 
+StepHook = Callable[[gym.Env, int, dict[str, Any]], None]
+
+
 def run_episode(
     policy: Policy,
     env: gym.Env,
     seed: int,
     record_trajectory: bool = False,
-    on_step: Callable[[gym.Env, int], None] | None = None,
+    on_step: StepHook | None = None,
 ) -> EpisodeResult:
-    """One greedy episode; `on_step(env, step)` is called after the reset (step 0) and after
-    every step (e.g. to render frames of an rgb_array env)."""
+    """One greedy episode, the one episode runner of the package. `on_step(env, step, info)`
+    is called after the reset (step 0) and after every step: frames of an rgb_array env, the
+    traffic figures of each step, ..."""
     obs, info = env.reset(seed=seed)
     reward_sum, steps = 0.0, 0
     lap = crashed = False
@@ -65,7 +69,7 @@ def run_episode(
         if record_trajectory and "x_m" in info:
             trajectory.append((float(info["x_m"]), float(info["y_m"])))
         if on_step is not None:
-            on_step(env, steps)
+            on_step(env, steps, info)
 
     observe(info)
     while True:

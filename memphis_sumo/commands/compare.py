@@ -77,8 +77,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     import torch
 
-    from memphis_sumo.agents.compare import CompareConfig, estimated_minutes, run_compare
     from memphis_sumo.errors import UserError
+    from memphis_sumo.experiments.compare import CompareConfig, estimated_minutes, run_compare
 
     algos = tuple(a.strip() for a in args.algos.split(",") if a.strip())
     bad = [a for a in algos if a not in LEARNING]

@@ -90,12 +90,9 @@ def run(args: argparse.Namespace) -> int:
 
     from memphis_sumo.atomic import atomic_write_bytes
     from memphis_sumo.errors import UserError
-    from memphis_sumo.report.traffic_report import (
-        check_video_path,
-        run_traffic_episodes,
-        summarise_traffic,
-        traffic_table,
-    )
+    from memphis_sumo.experiments.traffic_runs import run_traffic_episodes, summarise_traffic
+    from memphis_sumo.report.traffic_report import traffic_table
+    from memphis_sumo.report.video import check_video_path
     from memphis_sumo.scenario import load_scenario, make_env
     from memphis_sumo.sumo.backend import check_backend_name
 

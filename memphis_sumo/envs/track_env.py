@@ -31,6 +31,14 @@ import numpy as np
 from gymnasium import spaces
 
 from memphis_sumo.envs.actions import N_ACTIONS, STRAIGHT
+from memphis_sumo.envs.episode import (
+    INFO_FLAGS,
+    INFO_FLOATS,
+    INFO_INTS,
+    episode_end,
+    fill_infos,
+    info_arrays,
+)
 from memphis_sumo.errors import UserError
 from memphis_sumo.sim import batch
 from memphis_sumo.sim.rays import EMPTY_OBSTACLES
@@ -170,6 +178,11 @@ class MemphisTrackEnv(gymnasium.Env):
         self._renderer = None
         self.trail_px: list[tuple[float, float]] = []
         self._spawns = SpawnPool(self.world, SPAWN_BATCH)
+        c, w = self.config, self.world
+        self._info_args = (w.m_per_px, w.x_min_m, w.y_max_m, c.reward_step, c.reward_crash)
+        self._info_buffers = info_arrays(1)
+        self._lap_flag = np.zeros(1, dtype=bool)
+        self._steps = np.zeros(1, dtype=np.int64)
 
     # -- gymnasium API --------------------------------------------------------------------------
     def reset(
@@ -256,38 +269,31 @@ class MemphisTrackEnv(gymnasium.Env):
     def _reward(self) -> float:
         return float(self.world.reward[0])
 
-    def _collision_code(self) -> int:
-        return int(self.world.istate[0, batch.CTYPE])
-
     def _terminated(self) -> bool:
-        return self._collision_code() != batch.COLLISION_NONE or (
-            self.config.end_on_lap and self.lap_completed
-        )
+        return self._episode_end()[0]
 
     def _truncated(self) -> bool:
-        return self.steps >= self.config.max_steps
+        return self._episode_end()[1]
+
+    def _episode_end(self) -> tuple[bool, bool]:
+        code = int(self.world.istate[0, batch.CTYPE])
+        c = self.config
+        return episode_end(code, self.lap_completed, c.end_on_lap, self.steps, c.max_steps)
 
     def _info(self) -> dict[str, Any]:
+        """The info keys of `memphis_sumo.envs.episode`, filled by the batched env's kernel."""
         w = self.world
-        x_px, y_px, h, _, progress, dist_px = w.state[0].tolist()
-        code = int(w.istate[0, batch.CTYPE])
-        crashed = code != batch.COLLISION_NONE
-        return {
-            "lap_completed": self.lap_completed,
-            "progress": progress,
-            "distance_m": dist_px * w.m_per_px,
-            "x_m": w.x_min_m + x_px * w.m_per_px,
-            "y_m": w.y_max_m - y_px * w.m_per_px,
-            "heading_rad": h,
-            "collision": crashed,
-            "collision_type": batch.COLLISION_NAMES[code],
-            "hit_obstacle": int(w.istate[0, batch.HIT]),
-            "steps": self.steps,
-            "reward_components": {
-                "step": 0.0 if crashed else self.config.reward_step,
-                "crash": self.config.reward_crash if crashed else 0.0,
-            },
-        }
+        self._lap_flag[0] = self.lap_completed
+        self._steps[0] = self.steps
+        floats, flags, ints = self._info_buffers
+        fill_infos(w.state, w.istate, self._steps, self._lap_flag, self._info_args, floats,
+                   flags, ints)  # fmt: skip
+        info = dict(zip(INFO_FLOATS, floats[:, 0].tolist(), strict=True))
+        info.update(zip(INFO_FLAGS, flags[:, 0].tolist(), strict=True))
+        info.update(zip(INFO_INTS, ints[:, 0].tolist(), strict=True))
+        info["collision_type"] = batch.COLLISION_NAMES[info["collision_code"]]
+        info["hit_obstacle"] = int(w.istate[0, batch.HIT])
+        return info
 
     # -- for rendering and controllers ------------------------------------------------------
     def _xy_px(self) -> tuple[float, float]:

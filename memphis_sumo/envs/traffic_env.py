@@ -120,11 +120,12 @@ class MemphisTrafficEnv(MemphisTrackEnv):
         w = self.world
         self._base_step_px = float(w.kernel_params[batch.P_STEP_PX])
         self._yaw_step_rad = float(w.kernel_params[batch.P_YAW_STEP_RAD])
-        # raster origin (m), scale and the car's half length (px) as floats, read every step
-        self._frame = (
-            float(w.x_min_m), float(w.y_max_m), float(w.m_per_px),
-            float(w.kernel_params[batch.P_HALF_LENGTH_PX]),
-        )  # fmt: skip
+        # raster origin (m), scale and the car's half length (px) as Python floats, read
+        # every step (cheaper than numpy scalars)
+        self._x_min_m = float(w.x_min_m)
+        self._y_max_m = float(w.y_max_m)
+        self._m_per_px = float(w.m_per_px)
+        self._half_length_px = float(w.kernel_params[batch.P_HALF_LENGTH_PX])
         self._obstacles_px = EMPTY_OBSTACLES
         self._obstacle_ids: list[str] = []
         self._ego_in_sumo = False
@@ -182,9 +183,9 @@ class MemphisTrafficEnv(MemphisTrackEnv):
 
     def _ego_front_m(self, x_px: float, y_px: float, h: float) -> tuple[float, float, float]:
         """SUMO pose of the ego: front-bumper centre (m) and SUMO angle (deg clockwise from N)."""
-        x0, y0, m_per_px, half_length_px = self._frame
-        fx = x0 + (x_px + half_length_px * math.cos(h)) * m_per_px
-        fy = y0 - (y_px - half_length_px * math.sin(h)) * m_per_px
+        x0, y0, m_per_px, half = self._x_min_m, self._y_max_m, self._m_per_px, self._half_length_px
+        fx = x0 + (x_px + half * math.cos(h)) * m_per_px
+        fy = y0 - (y_px - half * math.sin(h)) * m_per_px
         return fx, fy, 90.0 - math.degrees(h)
 
     def _on_reset(self, options: dict[str, Any]) -> None:
@@ -352,8 +353,8 @@ class MemphisTrafficEnv(MemphisTrackEnv):
         A plain loop: K is a handful of vehicles, where numpy's per-call overhead would cost
         more than the arithmetic.
         """
-        x0, y0, m_per_px, _ = self._frame
-        inv = 1.0 / m_per_px
+        x0, y0 = self._x_min_m, self._y_max_m
+        inv = 1.0 / self._m_per_px
         ids: list[str] = []
         rows: list[tuple[float, float, float, float, float]] = []
         for vid, v in context.items():

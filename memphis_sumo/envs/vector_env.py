@@ -6,9 +6,8 @@ default NEXT_STEP mode: after a car's episode ends (terminated or truncated), it
 ignores its action, respawns it and runs the paper's do-nothing step, and returns the new first
 observation with reward 0 and terminated = truncated = False.
 
-`infos` holds arrays of length N (with the usual `_key` masks, all True): lap_completed,
-progress, distance_m, x_m, y_m, heading_rad, collision, collision_code (0 none, 1 road,
-2 vehicle), steps, reward_step, reward_crash.
+`infos` holds arrays of length N (with the usual `_key` masks, all True) of the track env's
+info keys (`memphis_sumo.envs.episode`).
 """
 
 from __future__ import annotations
@@ -23,6 +22,17 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from memphis_sumo.envs.actions import N_ACTIONS, STRAIGHT
+from memphis_sumo.envs.episode import (
+    COLLISION_TYPES,
+    INFO_FLAGS,
+    INFO_FLOATS,
+    INFO_INTS,
+    INFO_KEYS,
+    episode_end,
+    fill_info,
+    fill_infos,
+    info_arrays,
+)
 from memphis_sumo.envs.track_env import TrackEnvConfig, load_track, obs_space, resolve_config
 from memphis_sumo.errors import UserError
 from memphis_sumo.sim import batch
@@ -65,7 +75,7 @@ def _finish_step(
     truncated, rewards, info_args, floats, flags, ints,
 ) -> int:  # fmt: skip
     """Per car after the kernel: step counts, lap flags, terminated / truncated, rewards and
-    the info arrays (`_fill_info`); a car that was just respawned (`autoreset`) reports reward 0
+    the info arrays (`episode.fill_info`); a car that was just respawned (`autoreset`) reports reward 0
     and neither flag. Sets `autoreset` for the next step and returns how many it holds."""
     n_ended = 0
     for i in range(state.shape[0]):
@@ -78,51 +88,19 @@ def _finish_step(
             steps[i] += 1
             if state[i, batch.PROGRESS] >= 1.0:
                 lap_completed[i] = True
-            term = istate[i, batch.CTYPE] != batch.COLLISION_NONE or (
-                end_on_lap and lap_completed[i]
+            term, trunc = episode_end(
+                istate[i, batch.CTYPE], lap_completed[i], end_on_lap, steps[i], max_steps
             )
-            trunc = steps[i] >= max_steps and not term
             rewards[i] = reward[i]
         terminated[i] = term
         truncated[i] = trunc
         autoreset[i] = term or trunc
         n_ended += autoreset[i]
-        _fill_info(i, state, istate, steps, lap_completed, info_args, floats, flags, ints)
+        fill_info(i, state, istate, steps, lap_completed, info_args, floats, flags, ints)
     return n_ended
 
 
-@numba.njit(cache=True)
-def _fill_infos(state, istate, steps, lap_completed, info_args, floats, flags, ints) -> None:
-    """Every car's column of the info arrays (the infos `reset` returns)."""
-    for i in range(state.shape[0]):
-        _fill_info(i, state, istate, steps, lap_completed, info_args, floats, flags, ints)
-
-
-@numba.njit(cache=True, inline="always")
-def _fill_info(i, state, istate, steps, lap_completed, info_args, floats, flags, ints) -> None:
-    """Car i's column of the info arrays: rows of `floats`, `flags` and `ints` in the order of
-    INFO_FLOATS, INFO_FLAGS and INFO_INTS. info_args: m_per_px, x_min_m, y_max_m, reward_step,
-    reward_crash."""
-    m_per_px, x_min_m, y_max_m, reward_step, reward_crash = info_args
-    code = istate[i, batch.CTYPE]
-    crashed = code != batch.COLLISION_NONE
-    floats[0, i] = state[i, batch.PROGRESS]
-    floats[1, i] = state[i, batch.DIST] * m_per_px
-    floats[2, i] = x_min_m + state[i, batch.X] * m_per_px
-    floats[3, i] = y_max_m - state[i, batch.Y] * m_per_px
-    floats[4, i] = state[i, batch.H]
-    floats[5, i] = 0.0 if crashed else reward_step
-    floats[6, i] = reward_crash if crashed else 0.0
-    flags[0, i] = lap_completed[i]
-    flags[1, i] = crashed
-    ints[0, i] = code
-    ints[1, i] = steps[i]
-
-
-INFO_FLOATS = ("progress", "distance_m", "x_m", "y_m", "heading_rad", "reward_step", "reward_crash")
-INFO_FLAGS = ("lap_completed", "collision")
-INFO_INTS = ("collision_code", "steps")
-_INFO_MASKS = tuple(f"_{name}" for name in INFO_FLOATS + INFO_FLAGS + INFO_INTS)
+_INFO_MASKS = tuple(f"_{name}" for name in INFO_KEYS)
 
 
 class MemphisTrackVectorEnv(VectorEnv):
@@ -221,7 +199,7 @@ class MemphisTrackVectorEnv(VectorEnv):
         terminated = np.empty(self.num_envs, dtype=bool)
         truncated = np.empty(self.num_envs, dtype=bool)
         rewards = np.empty(self.num_envs, dtype=np.float64)
-        floats, flags, ints = self._info_arrays()
+        floats, flags, ints = info_arrays(self.num_envs)
         self._n_ended = _finish_step(
             w.state,
             w.istate,
@@ -295,24 +273,17 @@ class MemphisTrackVectorEnv(VectorEnv):
 
     def _infos(self) -> dict[str, Any]:
         w = self.world
-        floats, flags, ints = self._info_arrays()
-        _fill_infos(
+        floats, flags, ints = info_arrays(self.num_envs)
+        fill_infos(
             w.state, w.istate, self.steps, self.lap_completed, self._info_args, floats, flags, ints
         )
         return self._info_dict(floats, flags, ints)
-
-    def _info_arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        n = self.num_envs
-        return (
-            np.empty((len(INFO_FLOATS), n), dtype=np.float64),
-            np.empty((len(INFO_FLAGS), n), dtype=bool),
-            np.empty((len(INFO_INTS), n), dtype=np.int64),
-        )
 
     def _info_dict(self, floats, flags, ints) -> dict[str, Any]:
         """`infos`: the rows of the info arrays by name, each with its all-True `_name` mask."""
         info: dict[str, Any] = {}
         for rows, names in ((floats, INFO_FLOATS), (flags, INFO_FLAGS), (ints, INFO_INTS)):
             info.update(zip(names, rows, strict=True))
+        info["collision_type"] = COLLISION_TYPES[info["collision_code"]]
         info.update(dict.fromkeys(_INFO_MASKS, self._true))
         return info

@@ -1,42 +1,46 @@
-"""GIF of one episode (e.g. a lap) from the env's `rgb_array` frames; rendering only reads state."""
+"""GIF or MP4 files from rendered frames (rendering only reads state; this only writes)."""
 
 from __future__ import annotations
 
 import io
 from pathlib import Path
 
-import gymnasium as gym
 import numpy as np
 
-from memphis_sumo.agents.evaluate import EpisodeResult, Policy, run_episode
 from memphis_sumo.atomic import atomic_write_bytes
+from memphis_sumo.errors import UserError
+
+VIDEO_SUFFIXES = (".gif", ".mp4")
 
 
-def record_gif(
-    policy: Policy,
-    env: gym.Env,
-    path: Path,
-    seed: int,
-    frame_every: int = 8,
-    fps: int = 20,
-) -> EpisodeResult:
-    """Run one greedy episode on an `rgb_array` env and write every `frame_every`-th frame
-    (plus the last) as a looping GIF; returns the episode's result."""
+def check_video_path(path: Path | None) -> None:
+    """A UserError unless `path` ends in .gif or .mp4 (checked before any episode runs)."""
+    if path is not None and Path(path).suffix.lower() not in VIDEO_SUFFIXES:
+        raise UserError(f"--video {path}: expected a .gif or .mp4 file name")
+
+
+def write_video(frames: list[np.ndarray], path: Path, fps: int = 15) -> None:
+    """Frames (H, W, 3) uint8 as a looping GIF or an MP4 (by suffix), written atomically."""
     import imageio.v3 as iio
 
-    frames: list[np.ndarray] = []
-    last_step = -1
+    path = Path(path)
+    check_video_path(path)
+    stack = np.stack([np.asarray(f, dtype=np.uint8) for f in frames])
+    if path.suffix.lower() == ".gif":
+        buffer = io.BytesIO()
+        iio.imwrite(buffer, stack, extension=".gif", duration=1000 / fps, loop=0)
+        atomic_write_bytes(path, buffer.getvalue())
+        return
+    h, w = stack.shape[1] // 2 * 2, stack.shape[2] // 2 * 2  # yuv420p needs even sizes
+    tmp = path.with_name(f".{path.stem}.tmp.mp4")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    import imageio.v2 as iio2  # the ffmpeg writer of imageio-ffmpeg
 
-    def keep(env: gym.Env, step: int) -> None:
-        nonlocal last_step
-        last_step = step
-        if step % frame_every == 0:
-            frames.append(np.asarray(env.render(), dtype=np.uint8))
-
-    result = run_episode(policy, env, seed, record_trajectory=True, on_step=keep)
-    if last_step % frame_every != 0:  # always end on the final frame
-        frames.append(np.asarray(env.render(), dtype=np.uint8))
-    buffer = io.BytesIO()
-    iio.imwrite(buffer, np.stack(frames), extension=".gif", duration=1000 / fps, loop=0)
-    atomic_write_bytes(Path(path), buffer.getvalue())
-    return result
+    try:
+        with iio2.get_writer(tmp, fps=fps, codec="libx264", macro_block_size=2) as writer:
+            for frame in stack[:, :h, :w]:
+                writer.append_data(frame)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    tmp.replace(path)

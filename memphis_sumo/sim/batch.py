@@ -51,9 +51,9 @@ N_PARAMS = 9
 @numba.njit(cache=True)
 def _step_range(
     block_index,
-    table,
-    clear,
-    run,
+    cone_table,
+    clearance,
+    free_runs,
     centre_x_px,
     centre_y_px,
     cum_s_px,
@@ -87,7 +87,7 @@ def _step_range(
     dy = np.empty(m)
     sector = np.empty(m, np.int64)
     dist = np.empty(m)
-    n_sectors = table.shape[0]
+    n_sectors = cone_table.shape[0]
     for i in range(lo, hi):
         x, y, h = advance(
             state[i, X], state[i, Y], state[i, H], STEER_SIGN[actions[i]], step_px, yaw_step
@@ -101,7 +101,7 @@ def _step_range(
         sh = math.sin(h)
         ctype = COLLISION_NONE
         hit = -1
-        if footprint_hits_mask(block_index, clear, run, x, y, ch, -sh, hl, hw):
+        if footprint_hits_mask(block_index, clearance, free_runs, x, y, ch, -sh, hl, hw):
             ctype = COLLISION_ROAD
         else:
             hit = rect_hits_obstacle(x, y, h, hl, hw, obstacles)
@@ -133,7 +133,7 @@ def _step_range(
         state[i, S] = s_new
         istate[i, SEG] = seg
         state[i, PROGRESS] += ds / length_px
-    trace_rays(block_index, table, ox, oy, dx, dy, sector, max_range, dist)
+    trace_rays(block_index, cone_table, ox, oy, dx, dy, sector, max_range, dist)
     clip_by_obstacles(ox, oy, dx, dy, obstacles, dist)
     inv_range = 1.0 / max_range
     for i in range(lo, hi):
@@ -144,9 +144,9 @@ def _step_range(
 @numba.njit(cache=True)
 def batch_step(
     block_index: np.ndarray,
-    table: np.ndarray,
-    clear: np.ndarray,
-    run: np.ndarray,
+    cone_table: np.ndarray,
+    clearance: np.ndarray,
+    free_runs: np.ndarray,
     centre_x_px: np.ndarray,
     centre_y_px: np.ndarray,
     cum_s_px: np.ndarray,
@@ -161,7 +161,7 @@ def batch_step(
 ) -> None:
     """Advance every car one step in place; write normalised sensor readings and rewards.
 
-    `block_index`, `table`, `clear` and `run` are a track's `maps.TrackMaps`: the rays read
+    `block_index`, `cone_table`, `clearance` and `free_runs` are a track's `maps.TrackMaps`: the rays read
     the cone map, the footprint test the clearance and free-run maps. `centre_x_px`,
     `centre_y_px` (M,) is the closed circuit centreline in pixels (col, row; last point ==
     first) with `cum_s_px` (M,) its cumulative arc length; `obstacles` (K, 5) the oriented
@@ -169,9 +169,9 @@ def batch_step(
     """
     _step_range(
         block_index,
-        table,
-        clear,
-        run,
+        cone_table,
+        clearance,
+        free_runs,
         centre_x_px,
         centre_y_px,
         cum_s_px,
@@ -195,9 +195,9 @@ PARALLEL_MIN_CARS = 256  # below this the thread start-up costs more than it sav
 @numba.njit(cache=True, parallel=True)
 def batch_step_parallel(
     block_index,
-    table,
-    clear,
-    run,
+    cone_table,
+    clearance,
+    free_runs,
     centre_x_px,
     centre_y_px,
     cum_s_px,
@@ -218,9 +218,9 @@ def batch_step_parallel(
         hi = min(n, lo + PARALLEL_CHUNK)
         _step_range(
             block_index,
-            table,
-            clear,
-            run,
+            cone_table,
+            clearance,
+            free_runs,
             centre_x_px,
             centre_y_px,
             cum_s_px,

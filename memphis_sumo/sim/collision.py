@@ -58,7 +58,7 @@ def _edge(xa, ya, xb, yb):
 
 
 @numba.njit(cache=True)
-def _rows_hit(block_index, run, x, y, ux, uy, hl, hw) -> bool:
+def _rows_hit(block_index, free_runs, x, y, ux, uy, hl, hw) -> bool:
     """Exact test, row by row: the rectangle's x-extent in each pixel row must be one run of
     drivable pixels. The extent over a row's strip is that of the edges' parts inside it."""
     rows, cols = raster_shape(block_index)
@@ -87,7 +87,7 @@ def _rows_hit(block_index, run, x, y, ux, uy, hl, hw) -> bool:
         c = int(lo)
         need = int(hi) - c + 1
         while need > 0:  # runs are capped at 255: a wider rectangle takes several reads
-            got = int(block_value(block_index, run, r, c))
+            got = int(block_value(block_index, free_runs, r, c))
             if got == 0:
                 return True
             c += min(got, need)
@@ -98,8 +98,8 @@ def _rows_hit(block_index, run, x, y, ux, uy, hl, hw) -> bool:
 @numba.njit(cache=True)
 def footprint_hits_mask(
     block_index: np.ndarray,
-    clear: np.ndarray,
-    run: np.ndarray,
+    clearance: np.ndarray,
+    free_runs: np.ndarray,
     x: float,
     y: float,
     ux: float,
@@ -112,7 +112,7 @@ def footprint_hits_mask(
 
     Fast path: the rectangle is cut into slabs across its length, each inside a disc; if the
     clearance map clears every disc, nothing is hit. Otherwise the exact row-by-row test on the
-    free-run map decides. `clear` and `run` are `clearance_map(mask)` and `free_run(mask)` in
+    free-run map decides. `clearance` and `free_runs` are `clearance_map(mask)` and `free_run(mask)` in
     the blocks of `block_index` (`blocks.to_blocks`).
     """
     rows, cols = raster_shape(block_index)
@@ -125,8 +125,8 @@ def footprint_hits_mask(
         py = y + ac * uy
         if px < 0.0 or py < 0.0 or px >= cols or py >= rows:
             return True
-        if block_value(block_index, clear, int(py), int(px)) <= radius * CLEARANCE_STEPS_PER_PX:
-            return _rows_hit(block_index, run, x, y, ux, uy, hl, hw)
+        if block_value(block_index, clearance, int(py), int(px)) <= radius * CLEARANCE_STEPS_PER_PX:
+            return _rows_hit(block_index, free_runs, x, y, ux, uy, hl, hw)
     return False
 
 
@@ -182,10 +182,12 @@ def footprint_collision(
     """('road' | 'vehicle' | None, obstacle index or -1) for one car rectangle."""
     mask = np.asarray(mask, dtype=bool)
     layout = block_layout(mask)
-    clear = to_blocks(layout, clearance_map(mask))
-    run = to_blocks(layout, free_run(mask))
+    clearance = to_blocks(layout, clearance_map(mask))
+    free_runs = to_blocks(layout, free_run(mask))
     ux, uy = math.cos(heading), -math.sin(heading)
-    if footprint_hits_mask(layout.index, clear, run, x, y, ux, uy, half_length_px, half_width_px):
+    if footprint_hits_mask(
+        layout.index, clearance, free_runs, x, y, ux, uy, half_length_px, half_width_px
+    ):
         return "road", -1
     obs = EMPTY_OBSTACLES if obstacles is None else np.asarray(obstacles, np.float64).reshape(-1, 5)
     k = rect_hits_obstacle(x, y, heading, half_length_px, half_width_px, obs)

@@ -85,7 +85,7 @@ def _cell_value(flat: np.ndarray, blocks: np.ndarray, wbp: int, base: int, r: in
 @numba.njit(cache=True)
 def trace_rays(
     block_index: np.ndarray,
-    table: np.ndarray,
+    cone_table: np.ndarray,
     ox: np.ndarray,
     oy: np.ndarray,
     dx: np.ndarray,
@@ -96,7 +96,7 @@ def trace_rays(
 ) -> None:
     """out[k] = distance (px, capped at max_range) from (ox[k], oy[k]) along unit (dx[k], dy[k])
     to the first blocked pixel, for M rays; `sector[k]` is the ray's direction slice in the
-    cone map (`block_index`, `table`: see `sim.cone`).
+    cone map (`block_index`, `cone_table`: see `sim.cone`).
 
     A ray jumps by the cone step where it beats both the distance to the cell's boundary and
     MIN_JUMP_PX; otherwise it walks cell by cell (a grid walk that tracks the next x and y
@@ -108,8 +108,8 @@ def trace_rays(
     """
     wbp = block_index.shape[1]
     limit_y, limit_x = raster_shape(block_index)
-    plane = table.shape[1] * BLOCK * BLOCK  # cells per sector
-    flat = table.reshape(-1)
+    plane = cone_table.shape[1] * BLOCK * BLOCK  # cells per sector
+    flat = cone_table.reshape(-1)
     blocks = block_index.reshape(-1)
     m = ox.shape[0]
     ray = np.empty((m, _RAY_COLUMNS))  # one cache line per ray
@@ -243,7 +243,7 @@ def clip_by_obstacles(
 
 
 @numba.njit(cache=True)
-def _cast_batch(block_index, table, x, y, heading, angles, max_range, obstacles, out) -> None:
+def _cast_batch(block_index, cone_table, x, y, heading, angles, max_range, obstacles, out) -> None:
     m = x.shape[0] * angles.shape[0]
     ox = np.empty(m)
     oy = np.empty(m)
@@ -253,8 +253,8 @@ def _cast_batch(block_index, table, x, y, heading, angles, max_range, obstacles,
     dist = np.empty(m)
     rays_of_cars(x, y, heading, angles, ox, oy, dx, dy)
     for k in range(m):
-        sector[k] = sector_of(dx[k], dy[k], table.shape[0])
-    trace_rays(block_index, table, ox, oy, dx, dy, sector, max_range, dist)
+        sector[k] = sector_of(dx[k], dy[k], cone_table.shape[0])
+    trace_rays(block_index, cone_table, ox, oy, dx, dy, sector, max_range, dist)
     clip_by_obstacles(ox, oy, dx, dy, obstacles, dist)
     n_rays = angles.shape[0]
     for i in range(x.shape[0]):

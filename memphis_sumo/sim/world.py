@@ -22,19 +22,20 @@ from memphis_sumo.sim.rays import EMPTY_OBSTACLES
 
 @dataclass(frozen=True)
 class CarParams:
-    """Car, sensor and reward settings in world units; `CarWorld` converts them to pixels."""
+    """Car, sensor and reward settings in world units; `CarWorld` converts them to pixels.
+    No defaults here: `TrackEnvConfig` holds them (and builds this with `car_params()`)."""
 
-    num_sensors: int = 7
-    sensor_spacing_deg: float = 20.0
-    max_range_px: float = 1000.0
-    speed_mps: float = 8.0
-    yaw_rate_deg_s: float = 90.0
-    dt_s: float = 0.2
-    car_length_m: float = 4.5
-    car_width_m: float = 1.8
-    reward_step: float = 5.0
-    reward_crash: float = -20.0
-    progress_window: int | None = None  # None: auto_window()
+    num_sensors: int
+    sensor_spacing_deg: float
+    max_range_px: float
+    speed_mps: float
+    yaw_rate_deg_s: float
+    dt_s: float
+    car_length_m: float
+    car_width_m: float
+    reward_step: float
+    reward_crash: float
+    progress_window: int | None  # None: auto_window()
 
 
 def ray_angles_rad(num_sensors: int, spacing_deg: float) -> np.ndarray:

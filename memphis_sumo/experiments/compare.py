@@ -32,9 +32,6 @@ from memphis_sumo.scenario import env_factories
 
 log = logging.getLogger(__name__)
 
-# paper's ordering of average reward: modified DQN 40 > DQN 25 > vanilla NN 23
-PAPER_ORDER = ("modified-dqn", "dqn", "vanilla-nn")
-
 
 @dataclass(frozen=True)
 class CompareConfig:
@@ -79,7 +76,7 @@ def run_compare(
     config: CompareConfig,
     out_dir: Path,
     progress_bar: bool = True,
-    say: Callable[[str], None] = print,
+    print_status: Callable[[str], None] = print,
 ) -> Path:
     """Train, evaluate and report; returns the report directory."""
     config.validate()
@@ -104,10 +101,10 @@ def run_compare(
                 env_options={"random_spawn": True, "max_steps": config.max_episode_steps},
             )
             if _run_finished(run_dir, config):
-                say(f"[compare] {algo} seed {seed}: finished earlier, reusing {run_dir}")
+                print_status(f"[compare] {algo} seed {seed}: finished earlier, reusing {run_dir}")
             else:
                 resume = (run_dir / "last.pt").exists()
-                say(
+                print_status(
                     f"[compare] {algo} seed {seed}: {'resuming' if resume else 'training'} "
                     f"(<= {config.minutes_per_run:g} min)"
                 )
@@ -126,7 +123,7 @@ def run_compare(
                 evaluate_policy(policy, eval_env, config.eval_episodes, config.eval_seed)
             )
             atomic_write_bytes(run_dir / "eval.json", json.dumps(summary, indent=2).encode())
-            say(
+            print_status(
                 f"[compare] {algo} seed {seed}: {len(history)} episodes, eval lap rate "
                 f"{summary['lap_completion_rate']:.0%}, mean reward {summary['mean_reward']:.0f}"
             )
@@ -134,7 +131,7 @@ def run_compare(
                 {"algo": algo, "seed": seed, "dir": run_dir, "history": history, "eval": summary}
             )
 
-    say("[compare] evaluating the rule-based priority policy")
+    print_status("[compare] evaluating the rule-based priority policy")
     rule = PriorityPolicy(
         int(eval_env.observation_space.shape[0]), make_config("priority").priority_margin
     )
@@ -144,9 +141,9 @@ def run_compare(
     rows = [_aggregate(algo, [r for r in runs if r["algo"] == algo]) for algo in config.algos]
     rows.append(_rule_row(rule_summary))
     report_dir = out_dir / "report"
-    say(f"[compare] writing the report to {report_dir}")
+    print_status(f"[compare] writing the report to {report_dir}")
     with atomic_directory(report_dir) as tmp:
-        _write_report(tmp, config, rows, runs, rule_summary, eval_env_factory, say)
+        _write_report(tmp, config, rows, runs, rule_summary, eval_env_factory, print_status)
     eval_env.close()
     return report_dir
 
@@ -195,20 +192,6 @@ def _rule_row(summary: dict[str, Any]) -> dict[str, Any]:
     }
 
 
-def _ordering_note(rows: list[dict[str, Any]]) -> str:
-    by_algo = {r["algo"]: r for r in rows}
-    present = [a for a in PAPER_ORDER if a in by_algo]
-    ours = sorted(present, key=lambda a: -by_algo[a]["eval_mean_reward"])
-    ours_text = " > ".join(f"{a} ({by_algo[a]['eval_mean_reward']:.0f})" for a in ours)
-    paper_text = "modified-dqn (40) > dqn (25) > vanilla-nn (23)"
-    if ours == present:
-        return f"Ordering by greedy evaluation reward matches the paper's: {ours_text}; paper: {paper_text}."
-    return (
-        f"Ordering by greedy evaluation reward: {ours_text}; the paper's: {paper_text}. "
-        "It differs: see the notes below for the likely reasons."
-    )
-
-
 def _write_report(
     tmp: Path,
     config: CompareConfig,
@@ -216,10 +199,11 @@ def _write_report(
     runs: list[dict[str, Any]],
     rule_summary: dict[str, Any],
     eval_env_factory: Callable,
-    say: Callable[[str], None],
+    print_status: Callable[[str], None],
 ) -> None:
+    from memphis_sumo.experiments.recording import record_episode_video
+    from memphis_sumo.report.compare_report import compare_markdown
     from memphis_sumo.report.plots import reward_curves, trajectory_plot
-    from memphis_sumo.report.video import record_gif
 
     curves = {
         algo: [[h["reward"] for h in r["history"]] for r in runs if r["algo"] == algo]
@@ -242,7 +226,9 @@ def _write_report(
     )
     lap_rate, _, best_name, best_path = max(candidates, key=lambda c: (c[0], c[1]))
     best_policy = load_policy(best_path) if best_path is not None else PriorityPolicy()
-    say(f"[compare] best agent: {best_name} (eval lap rate {lap_rate:.0%}); recording its lap")
+    print_status(
+        f"[compare] best agent: {best_name} (eval lap rate {lap_rate:.0%}); recording its lap"
+    )
     # one episode from the circuit's start pose, drawn as a trajectory and as a GIF
     gif_factory, _ = env_factories(
         None if config.scenario is None else Path(config.scenario),
@@ -252,7 +238,7 @@ def _write_report(
         **config.env_options,
     )
     gif_env = gif_factory()
-    episode = record_gif(
+    episode = record_episode_video(
         best_policy, gif_env, tmp / "lap.gif", seed=config.eval_seed, frame_every=15
     )
     track = gif_env.unwrapped.track
@@ -298,65 +284,9 @@ def _write_report(
         },
     }
     atomic_write_bytes(tmp / "results.json", json.dumps(results, indent=2).encode())
-    (tmp / "report.md").write_text(_markdown(config, rows, best_name, episode, outcome))
-
-
-def _markdown(config: CompareConfig, rows, best_name: str, episode, outcome: str) -> str:
-    from memphis_sumo.report.table import comparison_table
-
-    first_laps = "\n".join(
-        f"- {r['algo']}: "
-        + ", ".join("none" if m is None else f"{m:.1f} min" for m in r["first_lap_minutes"])
-        for r in rows
-        if r["first_lap_minutes"]
-    )
-    if config.max_episode_steps and all(m is None for r in rows for m in r["first_lap_minutes"]):
-        first_laps += (
-            f"\n\n(None can: training episodes are cut at {config.max_episode_steps} steps, "
-            "fewer than one lap takes at the default speed, ~1800 steps on the campus loop; the "
-            "greedy lap completion below is the lap measure.)"
-        )
-    lap_rates = "\n".join(
-        f"- {r['algo']}: " + ", ".join(f"{x:.0%}" for x in r["per_seed_lap_rate"])
-        for r in rows
-        if r["per_seed_lap_rate"]
-    )
-    return f"""# DQN family on the campus loop: comparison with the paper
-
-Setting: profile `{config.profile}`, {config.seeds} seed(s) per algorithm, each run at most
-{config.minutes_per_run:g} min of wall time or {config.episodes} episodes, training episodes cut
-at {config.max_episode_steps} steps (short-episode setting); each run's `best.pt` evaluated
-greedily on {config.eval_episodes} full-length episodes from random spawns (an episode ends at a
-crash, a completed lap, or the env's time limit). The rule-based `priority` policy is evaluated on
-{config.eval_episodes * config.seeds} episodes without training.
-
-{comparison_table(rows)}
-
-"paper:" columns are the numbers reported in the paper (its own hand-drawn track, a GPU, hours
-of training); they are labelled as the paper's and are not on our reward scale: our reward is
-+5 per step on a ~1800-step lap, so a lap is worth ~9000, and our training time is a fixed
-wall-time budget on a 2-core CPU. "avg reward / episode (training)" is the mean over all
-training episodes (including exploration), as the paper reports it; the greedy evaluation
-columns measure the learnt policy.
-
-{_ordering_note(rows)}
-
-Time to the first completed lap during training, per seed:
-{first_laps or "- (no training laps)"}
-
-Greedy lap completion per seed:
-{lap_rates or "- (none)"}
-
-Best agent: {best_name}; from the circuit's start pose it {outcome}
-(`trajectory.png`, `lap.gif`). Reward curves: `reward_curves.png`. All figures: `results.json`.
-
-Notes on differences from the paper: the track here is a real street circuit rasterised from
-SUMO (right-angle junctions, ~6.5 m streets) rather than a hand-drawn course; training is
-limited to minutes, not hours, so algorithms that learn slowly (vanilla NN without replay, and
-the paper-profile epsilon that decays per episode) are measured early in their learning, and
-one seed's result varies a lot (the greedy lap rate of a DQN oscillates between evaluations);
-the modified DQN's priority factor acts from its first greedy step, but at this track's
-right-angle corners the rule steers into the side opening as soon as the side rays see it and
-clips the inner corner, so with the paper's factor it can hurt as well as help (the tuned
-profile lowers it from 5 to 1).
-"""
+    tuned_factor = make_config("modified-dqn", "tuned").priority_factor
+    markdown = compare_markdown(
+        to_dict(config), rows, best_name, outcome, make_config("modified-dqn").priority_factor,
+        tuned_factor,
+    )  # fmt: skip
+    (tmp / "report.md").write_text(markdown)
