@@ -127,7 +127,7 @@ _TRACKS: dict[tuple, object] = {}
 SPAWN_BATCH = 64  # random spawn poses drawn per call to the circuit
 
 
-def load_track(config: TrackEnvConfig):
+def cached_track(config: TrackEnvConfig):
     """The Track the config names: a rasterised directory, or built/cached from `config.track`.
 
     Loaded once per process and shared by every env that names the same track (the mask is
@@ -169,7 +169,7 @@ class MemphisTrackEnv(gymnasium.Env):
             )
         self.render_mode = render_mode
         self.metadata = {**self.metadata, "render_fps": self.config.render_fps}
-        self.track = track if track is not None else load_track(self.config)
+        self.track = track if track is not None else cached_track(self.config)
         self.world = CarWorld(self.track, self.config.car_params(), 1)
         self.observation_space = obs_space(self.config.num_sensors)
         self.action_space = spaces.Discrete(N_ACTIONS)

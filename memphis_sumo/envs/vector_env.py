@@ -33,7 +33,7 @@ from memphis_sumo.envs.episode import (
     fill_infos,
     info_arrays,
 )
-from memphis_sumo.envs.track_env import TrackEnvConfig, load_track, obs_space, resolve_config
+from memphis_sumo.envs.track_env import TrackEnvConfig, cached_track, obs_space, resolve_config
 from memphis_sumo.errors import UserError
 from memphis_sumo.sim import batch
 from memphis_sumo.sim.rays import EMPTY_OBSTACLES
@@ -129,7 +129,7 @@ class MemphisTrackVectorEnv(VectorEnv):
             raise UserError(f"render_mode: expected 'rgb_array' or None, got {render_mode!r}")
         self.render_mode = render_mode
         self.num_envs = int(num_envs)
-        self.track = track if track is not None else load_track(self.config)
+        self.track = track if track is not None else cached_track(self.config)
         self.world = CarWorld(self.track, self.config.car_params(), self.num_envs, parallel)
         self.single_observation_space = obs_space(self.config.num_sensors)
         self.single_action_space = spaces.Discrete(N_ACTIONS)
