@@ -29,22 +29,35 @@ def episode_end(collision_code, lap_completed, end_on_lap, steps, max_steps):
 
 
 @numba.njit(cache=True, inline="always")
-def fill_info(i, state, istate, steps, lap_completed, info_args, floats, flags, ints) -> None:
-    """Car i's column of the info arrays: rows of `floats`, `flags` and `ints` in the order of
-    INFO_FLOATS, INFO_FLAGS and INFO_INTS. info_args: m_per_px, x_min_m, y_max_m, reward_step,
-    reward_crash."""
+def info_floats(x_px, y_px, heading, progress, dist_px, code, info_args):
+    """The INFO_FLOATS of one car, from its state and info_args (m_per_px, x_min_m, y_max_m,
+    reward_step, reward_crash). The single env calls it as plain Python (`.py_func`)."""
     m_per_px, x_min_m, y_max_m, reward_step, reward_crash = info_args
-    code = istate[i, batch.CTYPE]
     crashed = code != batch.COLLISION_NONE
-    floats[0, i] = state[i, batch.PROGRESS]
-    floats[1, i] = state[i, batch.DIST] * m_per_px
-    floats[2, i] = x_min_m + state[i, batch.X] * m_per_px
-    floats[3, i] = y_max_m - state[i, batch.Y] * m_per_px
-    floats[4, i] = state[i, batch.H]
-    floats[5, i] = 0.0 if crashed else reward_step
-    floats[6, i] = reward_crash if crashed else 0.0
+    return (
+        progress,
+        dist_px * m_per_px,
+        x_min_m + x_px * m_per_px,
+        y_max_m - y_px * m_per_px,
+        heading,
+        0.0 if crashed else reward_step,
+        reward_crash if crashed else 0.0,
+    )
+
+
+@numba.njit(cache=True, inline="always")
+def fill_info(i, state, istate, steps, lap_completed, info_args, floats, flags, ints) -> None:
+    """Car i's column of the info arrays (rows in the order of INFO_FLOATS, INFO_FLAGS and
+    INFO_INTS)."""
+    code = istate[i, batch.CTYPE]
+    values = info_floats(
+        state[i, batch.X], state[i, batch.Y], state[i, batch.H], state[i, batch.PROGRESS],
+        state[i, batch.DIST], code, info_args,
+    )  # fmt: skip
+    for k in range(len(values)):
+        floats[k, i] = values[k]
     flags[0, i] = lap_completed[i]
-    flags[1, i] = crashed
+    flags[1, i] = code != batch.COLLISION_NONE
     ints[0, i] = code
     ints[1, i] = steps[i]
 

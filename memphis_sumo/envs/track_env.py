@@ -31,14 +31,7 @@ import numpy as np
 from gymnasium import spaces
 
 from memphis_sumo.envs.actions import N_ACTIONS, STRAIGHT
-from memphis_sumo.envs.episode import (
-    INFO_FLAGS,
-    INFO_FLOATS,
-    INFO_INTS,
-    episode_end,
-    fill_infos,
-    info_arrays,
-)
+from memphis_sumo.envs.episode import episode_end, info_floats
 from memphis_sumo.errors import UserError
 from memphis_sumo.sim import batch
 from memphis_sumo.sim.rays import EMPTY_OBSTACLES
@@ -123,6 +116,10 @@ def resolve_config(config: TrackEnvConfig | None, overrides: dict[str, Any]) -> 
     return config
 
 
+# the shared rules as plain Python for one car (a numba call from Python costs more than them)
+_episode_end = episode_end.py_func
+_info_floats = info_floats.py_func
+
 _TRACKS: dict[tuple, object] = {}
 SPAWN_BATCH = 64  # random spawn poses drawn per call to the circuit
 
@@ -180,9 +177,6 @@ class MemphisTrackEnv(gymnasium.Env):
         self._spawns = SpawnPool(self.world, SPAWN_BATCH)
         c, w = self.config, self.world
         self._info_args = (w.m_per_px, w.x_min_m, w.y_max_m, c.reward_step, c.reward_crash)
-        self._info_buffers = info_arrays(1)
-        self._lap_flag = np.zeros(1, dtype=bool)
-        self._steps = np.zeros(1, dtype=np.int64)
 
     # -- gymnasium API --------------------------------------------------------------------------
     def reset(
@@ -278,22 +272,31 @@ class MemphisTrackEnv(gymnasium.Env):
     def _episode_end(self) -> tuple[bool, bool]:
         code = int(self.world.istate[0, batch.CTYPE])
         c = self.config
-        return episode_end(code, self.lap_completed, c.end_on_lap, self.steps, c.max_steps)
+        return _episode_end(code, self.lap_completed, c.end_on_lap, self.steps, c.max_steps)
 
     def _info(self) -> dict[str, Any]:
-        """The info keys of `memphis_sumo.envs.episode`, filled by the batched env's kernel."""
+        """The info keys of `memphis_sumo.envs.episode`, by the batched env's own formulas."""
         w = self.world
-        self._lap_flag[0] = self.lap_completed
-        self._steps[0] = self.steps
-        floats, flags, ints = self._info_buffers
-        fill_infos(w.state, w.istate, self._steps, self._lap_flag, self._info_args, floats,
-                   flags, ints)  # fmt: skip
-        info = dict(zip(INFO_FLOATS, floats[:, 0].tolist(), strict=True))
-        info.update(zip(INFO_FLAGS, flags[:, 0].tolist(), strict=True))
-        info.update(zip(INFO_INTS, ints[:, 0].tolist(), strict=True))
-        info["collision_type"] = batch.COLLISION_NAMES[info["collision_code"]]
-        info["hit_obstacle"] = int(w.istate[0, batch.HIT])
-        return info
+        x_px, y_px, h, _, progress, dist_px = w.state[0].tolist()
+        code = int(w.istate[0, batch.CTYPE])
+        progress, distance_m, x_m, y_m, heading, reward_step, reward_crash = _info_floats(
+            x_px, y_px, h, progress, dist_px, code, self._info_args
+        )
+        return {  # INFO_KEYS (a test holds both envs to the same keys), plus the obstacle hit
+            "progress": progress,
+            "distance_m": distance_m,
+            "x_m": x_m,
+            "y_m": y_m,
+            "heading_rad": heading,
+            "reward_step": reward_step,
+            "reward_crash": reward_crash,
+            "lap_completed": self.lap_completed,
+            "collision": code != batch.COLLISION_NONE,
+            "collision_code": code,
+            "steps": self.steps,
+            "collision_type": batch.COLLISION_NAMES[code],
+            "hit_obstacle": int(w.istate[0, batch.HIT]),
+        }
 
     # -- for rendering and controllers ------------------------------------------------------
     def _xy_px(self) -> tuple[float, float]:
