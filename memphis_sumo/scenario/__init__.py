@@ -14,6 +14,7 @@ from memphis_sumo.scenario.files import (
     ExternalNetwork,
     Scenario,
     SumoFiles,
+    TrackSet,
     default_scenario_path,
     load_scenario,
 )
@@ -23,6 +24,7 @@ __all__ = [
     "ExternalNetwork",
     "Scenario",
     "SumoFiles",
+    "TrackSet",
     "VecFactory",
     "default_scenario_path",
     "env_factories",

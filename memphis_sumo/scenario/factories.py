@@ -16,7 +16,7 @@ from typing import Any
 import gymnasium as gym
 
 from memphis_sumo.errors import UserError
-from memphis_sumo.scenario.files import Scenario, default_scenario_path, load_scenario
+from memphis_sumo.scenario.files import Scenario, TrackSet, default_scenario_path, load_scenario
 
 TRACK_ENV_ID = "MemphisTrack-v0"
 
@@ -24,9 +24,9 @@ EnvFactory = Callable[[], gym.Env]
 VecFactory = Callable[[int], gym.vector.VectorEnv]
 
 
-def as_scenario(scenario: Scenario | str | Path | None) -> Scenario:
-    """A Scenario from itself, a file, or None (the default light-traffic scenario)."""
-    if isinstance(scenario, Scenario):
+def as_scenario(scenario: Scenario | TrackSet | str | Path | None) -> Scenario | TrackSet:
+    """A Scenario (or TrackSet) from itself, a file, or None (the default light-traffic one)."""
+    if isinstance(scenario, (Scenario, TrackSet)):
         return scenario
     return load_scenario(Path(scenario) if scenario is not None else default_scenario_path())
 
@@ -64,12 +64,18 @@ def make_env(
     gui: bool | None = None,
     **overrides: Any,
 ) -> gym.Env:
-    """MemphisTrafficEnv when the scenario has traffic, else MemphisTrackEnv.
+    """MemphisTrafficEnv when the scenario has traffic, MultiTrackEnv for a track set, else
+    MemphisTrackEnv.
 
     `seed` seeds SUMO's driver randomness (traffic envs); `backend` and `gui` override the
     scenario's [traffic] table; `overrides` are TrackEnvConfig fields (e.g. random_spawn=True).
     """
     scenario = as_scenario(scenario)
+    if isinstance(scenario, TrackSet):
+        from memphis_sumo.envs.multi_track import MultiTrackEnv
+
+        names = [t.name for t in scenario.tracks]
+        return MultiTrackEnv(scenario.env_configs(), names, render_mode=render_mode, **overrides)
     config = scenario.env_config()
     if not scenario.has_traffic:
         from memphis_sumo.envs.track_env import MemphisTrackEnv
@@ -92,7 +98,7 @@ def make_env(
 def make_traffic_env(scenario: Scenario | str | Path | None = None, **kwargs: Any) -> gym.Env:
     """The entry point of `MemphisTraffic-v0`: `make_env` of a scenario with traffic."""
     scenario = as_scenario(scenario)
-    if not scenario.has_traffic:
+    if isinstance(scenario, TrackSet) or not scenario.has_traffic:
         where = scenario.path or scenario.name
         raise UserError(f"{where}: MemphisTraffic-v0 needs a scenario with a [traffic] table")
     return make_env(scenario, **kwargs)
@@ -141,7 +147,9 @@ def env_factories(
     import memphis_sumo  # noqa: F401  (registers the envs)
 
     loaded = None if scenario is None else as_scenario(scenario)
-    config = {} if loaded is None else {"config": loaded.env_config()}
+    config = (
+        {} if loaded is None or isinstance(loaded, TrackSet) else {"config": loaded.env_config()}
+    )
 
     def single() -> gym.Env:
         if loaded is None:
@@ -153,6 +161,10 @@ def env_factories(
             return gym.vector.SyncVectorEnv([single])
         if loaded is not None and loaded.has_traffic:
             return make_traffic_vector_env(loaded, num_envs, **overrides)
+        if isinstance(loaded, TrackSet):
+            from memphis_sumo.envs.multi_track import MultiTrackVectorEnv
+
+            return MultiTrackVectorEnv(num_envs, loaded.env_configs(), **overrides)
         return gym.make_vec(
             TRACK_ENV_ID,
             num_envs=num_envs,

@@ -10,6 +10,16 @@
 
 The same file drives `train`, `evaluate` and `traffic`. The track is always rasterised from
 the scenario's own SUMO net, so pixels and SUMO metres line up through the track's transform.
+A path that starts with `sumo:` is relative to the SUMO installation (e.g.
+`sumo:tools/game/racing/spreewaldring.osm`, real OSM data that ships with eclipse-sumo).
+
+A track set trains on several tracks: it lists scenario files without traffic, and its own
+[env] table applies to each (the cars' sensors and controls must agree):
+
+    name = "many_streets"
+    tracks = ["campus_loop.toml", "tracks/spider.toml"]  # relative to this file
+    [env]
+    random_spawn = true
 """
 
 from __future__ import annotations
@@ -25,6 +35,8 @@ from memphis_sumo.envs.traffic_config import TrafficConfig
 from memphis_sumo.errors import UserError
 
 TOP_LEVEL_KEYS = ("name", "description", "network", "track", "env", "traffic")
+TRACK_SET_KEYS = ("name", "description", "tracks", "env")
+SUMO_PREFIX = "sumo:"
 DEFAULT_SCENARIO = "light_traffic.toml"
 
 
@@ -91,7 +103,27 @@ class Scenario:
         return self.traffic if self.traffic is not None else TrafficConfig(enabled=False)
 
 
+@dataclass(frozen=True)
+class TrackSet:
+    """A parsed track-set file: several track scenarios (no traffic) trained on together."""
+
+    name: str
+    description: str
+    path: Path | None
+    tracks: tuple[Scenario, ...]
+
+    has_traffic = False
+
+    def env_configs(self) -> list[Any]:
+        """Each track's TrackEnvConfig (rasterised from its own net)."""
+        return [scenario.env_config() for scenario in self.tracks]
+
+
 def _resolve(base: Path, value: Any) -> Any:
+    if isinstance(value, str) and value.startswith(SUMO_PREFIX):
+        from memphis_sumo.sumo.locate import sumo_home
+
+        return str(sumo_home() / value[len(SUMO_PREFIX) :])
     if isinstance(value, str):
         p = Path(value).expanduser()
         return str(p if p.is_absolute() else (base / p).resolve())
@@ -148,16 +180,61 @@ def _env(data: Any, where: str) -> Any:
     return from_dict(TrackEnvConfig, data, where)
 
 
-def load_scenario(path: Path) -> Scenario:
-    """Parse and validate a scenario file; any bad key, type or file is a UserError."""
+def load_scenario(path: Path) -> Scenario | TrackSet:
+    """Parse and validate a scenario or track-set file; any bad key, type or file is a
+    UserError naming it."""
     path = Path(path)
     data = load_toml(path)
-    where = str(path)
-    unknown = sorted(set(data) - set(TOP_LEVEL_KEYS))
+    if "tracks" in data:
+        return _track_set(path, data)
+    return _scenario(path, data)
+
+
+def _check_keys(where: str, data: dict[str, Any], allowed: tuple[str, ...]) -> None:
+    unknown = sorted(set(data) - set(allowed))
     if unknown:
         raise UserError(
-            f"{where}: unknown key {unknown[0]!r} (expected one of: {', '.join(TOP_LEVEL_KEYS)})"
+            f"{where}: unknown key {unknown[0]!r} (expected one of: {', '.join(allowed)})"
         )
+
+
+def _track_set(path: Path, data: dict[str, Any]) -> TrackSet:
+    where = str(path)
+    _check_keys(where, data, TRACK_SET_KEYS)
+    files = data["tracks"]
+    if not isinstance(files, list) or not files or not all(isinstance(f, str) for f in files):
+        raise UserError(f"{where}: tracks: expected a non-empty list of scenario files")
+    env_overrides = data.get("env", {})
+    if not isinstance(env_overrides, dict):
+        raise UserError(f"{where}: [env]: expected a table, got {type(env_overrides).__name__}")
+    _env(env_overrides, f"{where}: [env]")  # the same checks as a scenario's [env]
+    base = path.resolve().parent
+    tracks = []
+    for name in files:
+        track_path = Path(_resolve(base, name))
+        if not track_path.is_file():
+            raise UserError(f"{where}: tracks: scenario file {track_path} not found")
+        track_data = load_toml(track_path)
+        if "tracks" in track_data:
+            raise UserError(f"{where}: tracks: {track_path} is a track set itself")
+        if not isinstance(track_data.get("env", {}), dict):
+            raise UserError(f"{track_path}: [env]: expected a table")
+        track_data["env"] = {**track_data.get("env", {}), **env_overrides}
+        scenario = _scenario(track_path, track_data)
+        if scenario.has_traffic:
+            raise UserError(f"{where}: tracks: {track_path} has SUMO traffic (tracks are empty)")
+        tracks.append(scenario)
+    names = [t.name for t in tracks]
+    if len(set(names)) < len(names):
+        twice = next(n for n in names if names.count(n) > 1)
+        raise UserError(f"{where}: tracks: two tracks are named {twice!r}")
+    description = data.get("description", "")
+    return TrackSet(str(data.get("name", path.stem)), str(description), path, tuple(tracks))
+
+
+def _scenario(path: Path, data: dict[str, Any]) -> Scenario:
+    where = str(path)
+    _check_keys(where, data, TOP_LEVEL_KEYS)
     name = data.get("name", path.stem)
     description = data.get("description", "")
     for key, value in (("name", name), ("description", description)):

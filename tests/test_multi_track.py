@@ -1,0 +1,99 @@
+"""Track sets: several tracks as one env (single and batched), from scenario files."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from memphis_sumo import paths
+from memphis_sumo.envs.multi_track import MultiTrackEnv, MultiTrackVectorEnv
+from memphis_sumo.errors import UserError
+from memphis_sumo.scenario import TrackSet, env_factories, load_scenario, make_env
+
+TRACK_SET = paths.SCENARIOS_DIR / "embedded_loops.toml"
+
+
+@pytest.fixture(scope="module")
+def track_set(uofm_network) -> TrackSet:
+    loaded = load_scenario(TRACK_SET)
+    assert isinstance(loaded, TrackSet)
+    return loaded
+
+
+def test_a_track_set_lists_its_tracks_with_the_shared_env_table(track_set):
+    assert [t.name for t in track_set.tracks] == ["campus_loop", "university_district_loop"]
+    configs = track_set.env_configs()
+    assert all(c.random_spawn for c in configs)
+    assert configs[0].track.circuit != configs[1].track.circuit
+
+
+def test_single_env_draws_each_track_and_a_seed_repeats_its_draw(track_set):
+    env = make_env(track_set)
+    assert isinstance(env, MultiTrackEnv)
+    drawn = {env.reset(seed=s)[1]["track_name"] for s in range(12)}
+    assert drawn == {"campus_loop", "university_district_loop"}
+    first = env.reset(seed=5)
+    again = env.reset(seed=5)
+    np.testing.assert_array_equal(first[0], again[0])
+    assert first[1]["track"] == again[1]["track"]
+    obs, reward, *_, info = env.step(2)
+    assert reward == 5.0 and info["track"] == again[1]["track"]
+    env.close()
+
+
+def test_vector_env_gives_each_track_a_block_of_cars(track_set):
+    _, make_vec = env_factories(TRACK_SET)
+    vec = make_vec(5)
+    assert isinstance(vec, MultiTrackVectorEnv)
+    obs, infos = vec.reset(seed=0)
+    assert obs.shape == (5, 7) and infos["track"].tolist() == [0, 0, 0, 1, 1]
+    rng = np.random.default_rng(0)
+    for _ in range(50):
+        obs, rewards, terminated, truncated, infos = vec.step(rng.integers(0, 3, 5))
+    assert obs.shape == (5, 7) and rewards.shape == terminated.shape == (5,)
+    assert set(infos) >= {"progress", "collision_type", "track"}
+    vec.close()
+
+
+def test_training_on_a_track_set_runs(tmp_path, track_set):
+    from memphis_sumo.agents.algorithms import make_config
+    from memphis_sumo.agents.train import TrainConfig, train
+
+    make_env_fn, make_vec = env_factories(TRACK_SET, max_steps=50)
+    config = TrainConfig(
+        agent=make_config("dqn", learning_starts=50),
+        episodes=6,
+        num_envs=2,
+        eval_every_steps=100,
+        eval_episodes=1,
+        confirm_episodes=0,
+    )
+    result = train(config, tmp_path / "run", make_env_fn, make_vec, progress_bar=False)
+    assert result.episodes == 6 and (tmp_path / "run" / "best.pt").is_file()
+
+
+@pytest.mark.parametrize(
+    "tracks, message",
+    [
+        ('["missing.toml"]', "missing.toml not found"),
+        ('["light_traffic.toml"]', "has SUMO traffic"),
+        ("[]", "non-empty list"),
+        ('["campus_loop.toml", "campus_loop.toml"]', "two tracks are named 'campus_loop'"),
+    ],
+)
+def test_bad_track_sets_are_one_line_errors(tmp_path, tracks, message):
+    for name in ("campus_loop.toml", "light_traffic.toml"):
+        (tmp_path / name).write_text((paths.SCENARIOS_DIR / name).read_text())
+    path = tmp_path / "set.toml"
+    path.write_text(f"tracks = {tracks}\n")
+    with pytest.raises(UserError, match=message):
+        load_scenario(path)
+
+
+def test_sumo_prefix_resolves_inside_the_sumo_installation(tmp_path):
+    from memphis_sumo.sumo.locate import sumo_home
+
+    path = tmp_path / "ring.toml"
+    path.write_text('[network]\nnet_file = "sumo:tools/game/A10KW/osm.net.xml"\n')
+    scenario = load_scenario(path)
+    assert scenario.network.net_file == sumo_home() / "tools/game/A10KW/osm.net.xml"
