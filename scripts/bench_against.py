@@ -16,6 +16,7 @@ from __future__ import annotations
 import argparse
 import os
 import re
+import signal
 import statistics
 import subprocess
 import sys
@@ -70,6 +71,8 @@ def main() -> None:
     parser.add_argument("--rounds", type=int, default=3, help="alternating runs of each (3)")
     parser.add_argument("--bench", default="sensors,train,traffic", help="which benchmarks")
     args = parser.parse_args()
+    # a kill (SIGTERM) still runs the `finally` below, which removes the temporary worktree
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))
     benches = [b.strip() for b in args.bench.split(",") if b.strip()]
     unknown = sorted(set(benches) - set(BENCHES))
     if unknown:
