@@ -75,6 +75,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from memphis_sumo.outputs import check_run_dir
+
+    check_run_dir(args.out, "--out")  # writable before any run starts
     import torch
 
     from memphis_sumo.agents.compare import CompareConfig, estimated_minutes, run_compare

@@ -63,6 +63,9 @@ def _stage(n: int, text: str) -> float:
 
 
 def run(args: argparse.Namespace) -> int:
+    from memphis_sumo.outputs import check_output_dir
+
+    check_output_dir(args.out, "report")  # never replace a directory demo did not write
     import json
     import shutil
 
