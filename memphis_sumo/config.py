@@ -8,6 +8,7 @@ same way: unknown keys, wrong types and bad values are one clear `UserError`.
 from __future__ import annotations
 
 import dataclasses
+import math
 import sys
 import types
 import typing
@@ -28,15 +29,23 @@ T = TypeVar("T")
 
 
 def load_toml(path: Path) -> dict[str, Any]:
-    """Read a TOML file; a missing or malformed file is a UserError naming it."""
+    """Read a TOML file; a missing, unreadable or malformed file is a UserError naming it."""
     path = Path(path)
-    if not path.is_file():
+    if not path.exists():
         raise UserError(f"{path}: file not found")
+    if path.is_dir():
+        raise UserError(f"{path}: expected a TOML file, got a directory")
+    if not path.is_file():
+        raise UserError(f"{path}: expected a TOML file, got a device, FIFO or socket")
     try:
         with path.open("rb") as fh:
             return tomllib.load(fh)
     except tomllib.TOMLDecodeError as exc:
         raise UserError(f"{path}: not valid TOML ({exc})") from None
+    except UnicodeDecodeError as exc:
+        raise UserError(f"{path}: not valid TOML (not UTF-8 text: byte {exc.start})") from None
+    except OSError as exc:
+        raise UserError(f"{path}: cannot read it ({exc.strerror})") from None
 
 
 def save_toml(path: Path, data: Mapping[str, Any]) -> None:
@@ -71,7 +80,9 @@ def from_dict(cls: type[T], data: Mapping[str, Any], where: str = "config") -> T
     """Build dataclass `cls` from `data`, checking keys and types; `where` prefixes errors.
 
     Nested dataclasses, tuples, `X | None`, Literal, Path, int/float/bool/str are understood.
-    A dataclass may define `validate(self)` raising ValueError for value checks.
+    Every float must be finite (NaN and infinities are refused for every field: they pass
+    range checks written as `not x < 0` and end up as non-standard JSON). A dataclass may
+    define `validate(self)` raising ValueError for value checks.
     """
     if not isinstance(data, Mapping):
         raise UserError(f"{where}: expected a table, got {type(data).__name__}")
@@ -147,6 +158,8 @@ def _coerce(tp: Any, value: Any, where: str) -> Any:
     if tp is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise UserError(f"{where}: expected a number, got {value!r}")
+        if not math.isfinite(value):
+            raise UserError(f"{where}: expected a finite number, got {value!r}")
         return float(value)
     if tp is str:
         if not isinstance(value, str):

@@ -98,13 +98,22 @@ def default_name(osm: Path) -> str:
 def run(args: argparse.Namespace) -> int:
     import time
 
-    from memphis_sumo.sumo.build import BuildConfig, build_network, run_headless
+    from memphis_sumo.checks import check_number, check_seed
+    from memphis_sumo.outputs import check_output_dir
+    from memphis_sumo.sumo.build import (
+        MAX_TRIPS,
+        MAX_VEHICLES_PER_HOUR,
+        BuildConfig,
+        build_network,
+        run_headless,
+    )
 
     _positive(args.vehicles_per_hour, "--vehicles-per-hour")
     _positive(args.period, "--period")
     _positive(args.duration, "--duration")
-    if args.seed < 0:
-        raise UserError(f"--seed {args.seed}: expected an integer >= 0")
+    check_seed(args.seed)
+    check_number(args.vehicles_per_hour, "--vehicles-per-hour", maximum=MAX_VEHICLES_PER_HOUR)
+    check_number(args.period, "--period", minimum=3600 / MAX_VEHICLES_PER_HOUR)
     if args.period is not None:
         vph = 3600.0 / args.period
     elif args.vehicles_per_hour is not None:
@@ -117,10 +126,16 @@ def run(args: argparse.Namespace) -> int:
         osm=args.osm, out=out, name=name, vehicles_per_hour=vph, duration_s=args.duration,
         seed=args.seed,
     )  # fmt: skip
+    if config.trips_requested > MAX_TRIPS:
+        raise UserError(
+            f"--vehicles-per-hour {vph:g} over --duration {args.duration:g} s: "
+            f"{config.trips_requested} trips, over the limit of {MAX_TRIPS}"
+        )
     try:
         config.validate()
     except ValueError as exc:
         raise UserError(f"build-network: {exc}") from None
+    check_output_dir(out, "network build", inputs=[args.osm])
 
     t0 = time.perf_counter()
     old_key = _existing_key(out)

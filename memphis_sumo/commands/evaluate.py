@@ -45,17 +45,20 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    import json
-
     from memphis_sumo.agents.checkpoint import load_policy
     from memphis_sumo.agents.envs import env_factories
     from memphis_sumo.agents.evaluate import evaluate_policy, summarise
-    from memphis_sumo.atomic import atomic_write_bytes
+    from memphis_sumo.atomic import atomic_write_json
+    from memphis_sumo.checks import check_int, check_seed
     from memphis_sumo.errors import UserError
+    from memphis_sumo.outputs import check_output_file
     from memphis_sumo.report.table import evaluation_table
 
     if args.episodes < 1:
         raise UserError(f"--episodes: expected an integer >= 1, got {args.episodes}")
+    check_seed(args.seed, count=args.episodes)
+    check_int(args.max_episode_steps, "--max-episode-steps", minimum=1)
+    check_output_file(args.json, "--json")  # before the run, not after it
     overrides: dict = {"random_spawn": True}
     if args.max_episode_steps is not None:
         overrides["max_steps"] = args.max_episode_steps
@@ -74,6 +77,6 @@ def run(args: argparse.Namespace) -> int:
     summary = {"model": str(args.model), "algo": policy.name, "seed": args.seed, **summary}
     print(evaluation_table(summary))
     if args.json is not None:
-        atomic_write_bytes(args.json, (json.dumps(summary, indent=2) + "\n").encode())
+        atomic_write_json(args.json, summary)
         print(f"wrote {args.json}")
     return 0

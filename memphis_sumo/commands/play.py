@@ -60,6 +60,7 @@ def run(args: argparse.Namespace) -> int:
     os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
     import pygame
 
+    from memphis_sumo.checks import check_int, check_seed
     from memphis_sumo.envs.actions import LEFT, RIGHT, STRAIGHT
     from memphis_sumo.envs.render import TrackRenderer
     from memphis_sumo.envs.track_env import MemphisTrackEnv
@@ -70,6 +71,9 @@ def run(args: argparse.Namespace) -> int:
             raise UserError(f"--{name.replace('_', '-')}: expected >= 1, got {getattr(args, name)}")
     if args.max_steps is not None and args.max_steps < 1:
         raise UserError(f"--max-steps: expected >= 1, got {args.max_steps}")
+    check_seed(args.seed)
+    check_int(args.size, "--size", minimum=1, maximum=8192)
+    check_int(args.fps, "--fps", minimum=1, maximum=1000)
     env = MemphisTrackEnv(
         track_dir=args.track_dir, random_spawn=args.random_spawn, render_mode="rgb_array"
     )

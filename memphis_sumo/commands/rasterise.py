@@ -11,6 +11,7 @@ from memphis_sumo.errors import UserError
 
 DEFAULT_M_PER_PX = 0.5  # keep in sync with memphis_sumo.track.build (not imported: fast --help)
 DEFAULT_MARGIN_M = 10.0
+MAX_M_PER_PX = 5.0  # keep in sync with memphis_sumo.track.build
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -81,7 +82,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         type=float,
         default=DEFAULT_M_PER_PX,
         metavar="M_PER_PX",
-        help="metres per pixel, > 0 (default: %(default)g)",
+        help=f"metres per pixel, > 0 and <= {MAX_M_PER_PX:g} (default: %(default)g)",
     )
     p.add_argument(
         "--margin",
@@ -122,10 +123,16 @@ def _pairs(text: str, option: str) -> tuple[tuple[float, float], ...]:
 
 
 def run(args: argparse.Namespace) -> int:
+    from memphis_sumo.checks import check_number
+    from memphis_sumo.outputs import check_output_dir
     from memphis_sumo.track.build import RasteriseConfig, load_track, rasterise
 
-    if not (math.isfinite(args.resolution) and args.resolution > 0):
-        raise UserError(f"--resolution {args.resolution:g}: expected metres per pixel > 0")
+    check_number(
+        args.resolution, "--resolution", above=0, maximum=MAX_M_PER_PX, what="metres per pixel"
+    )
+    check_number(args.margin, "--margin", minimum=0)
+    if args.out is not None:  # the default one is checked once the net is known
+        check_output_dir(args.out, "track", inputs=[args.net, args.circuits_file])
     circuit = None if args.circuit.lower() == "none" else args.circuit
     edges = None
     if args.edges is not None:

@@ -86,10 +86,10 @@ def load_agent(model: Path | None, policy: str | None, obs_size: int, n_actions:
 
 
 def run(args: argparse.Namespace) -> int:
-    import json
-
-    from memphis_sumo.atomic import atomic_write_bytes
+    from memphis_sumo.atomic import atomic_write_json
+    from memphis_sumo.checks import check_seed
     from memphis_sumo.errors import UserError
+    from memphis_sumo.outputs import check_output_file
     from memphis_sumo.report.traffic_report import (
         check_video_path,
         run_traffic_episodes,
@@ -105,7 +105,10 @@ def run(args: argparse.Namespace) -> int:
         check_backend_name(args.backend, "--backend")
         if args.gui and args.backend != "traci":
             raise UserError("--gui: sumo-gui needs --backend traci")
+    check_seed(args.seed, count=args.episodes)
     check_video_path(args.video)
+    check_output_file(args.video, "--video")  # before the run, not after it
+    check_output_file(args.json, "--json")
     if args.model is not None and not args.model.is_file():
         raise UserError(f"{args.model}: checkpoint not found")
     scenario = load_scenario(args.scenario)
@@ -151,6 +154,6 @@ def run(args: argparse.Namespace) -> int:
     if args.video is not None:
         print(f"wrote {args.video}")
     if args.json is not None:
-        atomic_write_bytes(args.json, (json.dumps(summary, indent=2) + "\n").encode())
+        atomic_write_json(args.json, summary)
         print(f"wrote {args.json}")
     return 0

@@ -6,6 +6,18 @@ import argparse
 from pathlib import Path
 
 ALGOS = ("dqn", "double-dqn", "modified-dqn", "vanilla-nn", "priority")
+# Cars simulated side by side: the track env batches them in one process (replay, observations
+# and the progress kernel grow with it; 10 million took ~10 GB and then failed); a traffic
+# scenario runs one SUMO process per car, so there the bound follows the CPU cores.
+MAX_NUM_ENVS = 1024
+MAX_THREADS = 256
+
+
+def max_traffic_envs() -> int:
+    """Upper bound on --num-envs for a scenario with SUMO traffic: 4 per CPU core."""
+    import os
+
+    return 4 * (os.cpu_count() or 1)
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -105,7 +117,9 @@ def run(args: argparse.Namespace) -> int:
     from memphis_sumo.agents.algorithms import make_config
     from memphis_sumo.agents.envs import env_factories
     from memphis_sumo.agents.train import TrainConfig, train
+    from memphis_sumo.checks import check_int, check_number, check_seed
     from memphis_sumo.errors import UserError
+    from memphis_sumo.outputs import check_run_dir
 
     if args.episodes is None:
         args.episodes = 1000 if args.max_minutes is None else 10**9
@@ -114,8 +128,19 @@ def run(args: argparse.Namespace) -> int:
             raise UserError(
                 f"--{name.replace('_', '-')}: expected an integer >= 1, got {getattr(args, name)}"
             )
-    if args.max_minutes is not None and args.max_minutes <= 0:
-        raise UserError(f"--max-minutes: expected a positive number, got {args.max_minutes}")
+    check_number(args.max_minutes, "--max-minutes", above=0)
+    check_seed(args.seed)
+    check_int(args.threads, "--threads", minimum=1, maximum=MAX_THREADS)
+    check_int(args.max_episode_steps, "--max-episode-steps", minimum=1)
+    check_int(args.num_envs, "--num-envs", minimum=1, maximum=MAX_NUM_ENVS)
+    if args.scenario is not None and args.num_envs > max_traffic_envs():
+        from memphis_sumo.scenario import load_scenario
+
+        if load_scenario(args.scenario).has_traffic:
+            raise UserError(
+                f"--num-envs {args.num_envs}: expected at most {max_traffic_envs()} for a "
+                "scenario with SUMO traffic (one SUMO process per car, 4 per CPU core)"
+            )
     for name in ("eval_episodes", "confirm_episodes"):
         if getattr(args, name) < 0:
             raise UserError(
@@ -128,6 +153,7 @@ def run(args: argparse.Namespace) -> int:
             f"{args.eval_episodes + args.confirm_episodes}"
         )
     out = args.out if args.out is not None else Path("runs") / f"{args.algo}-{args.seed}"
+    check_run_dir(out, "--out")
     overrides: dict = {"random_spawn": True}
     if args.max_episode_steps is not None:
         overrides["max_steps"] = args.max_episode_steps

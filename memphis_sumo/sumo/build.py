@@ -27,7 +27,7 @@ from pathlib import Path
 from typing import Any
 
 from memphis_sumo import paths
-from memphis_sumo.atomic import atomic_directory
+from memphis_sumo.atomic import atomic_directory, strict_json
 from memphis_sumo.errors import UserError
 from memphis_sumo.sumo import locate
 from memphis_sumo.sumo.osm import inspect_osm
@@ -35,8 +35,14 @@ from memphis_sumo.sumo.osm import inspect_osm
 log = logging.getLogger(__name__)
 
 MANIFEST_NAME = "build.json"
+OUTPUT_KIND = "network build"
+# Upper bounds on the random traffic, so accepted options cannot exhaust memory or time:
+# randomTrips, duarouter and sumo hold every trip (1e9 veh/h grew randomTrips past 8.8 GB).
+# A million trips is ~300 per second of an hour, far beyond what a city network takes.
+MAX_TRIPS = 1_000_000
+MAX_VEHICLES_PER_HOUR = 360_000.0  # one departure every 0.01 s
 # Bump when the pipeline changes in a way that changes outputs: old builds are then rebuilt.
-BUILD_SCHEMA = 1
+BUILD_SCHEMA = 2  # 2: build.json records the projection (UTM zone)
 
 # netconvert options for driving research, each with the reason it is there. The typemap
 # (`--type-files`, SUMO's data/typemap/osmNetconvert.typ.xml) is added at run time because its
@@ -91,17 +97,25 @@ class BuildConfig:
 
     def validate(self) -> None:
         """Raise ValueError naming the first bad field."""
-        if not (self.vehicles_per_hour > 0 and math.isfinite(self.vehicles_per_hour)):
-            raise ValueError(f"vehicles_per_hour must be > 0, got {self.vehicles_per_hour}")
+        if not (0 < self.vehicles_per_hour <= MAX_VEHICLES_PER_HOUR):
+            raise ValueError(
+                f"vehicles_per_hour must be > 0 and <= {MAX_VEHICLES_PER_HOUR:g}, "
+                f"got {self.vehicles_per_hour}"
+            )
         if not (self.duration_s > 0 and math.isfinite(self.duration_s)):
             raise ValueError(f"duration_s must be > 0, got {self.duration_s}")
+        if self.trips_requested > MAX_TRIPS:
+            raise ValueError(
+                f"{self.vehicles_per_hour:g} vehicles/h over {self.duration_s:g} s is "
+                f"{self.trips_requested} trips, over the limit of {MAX_TRIPS}"
+            )
         if not (self.begin_s >= 0 and math.isfinite(self.begin_s)):
             raise ValueError(f"begin_s must be >= 0, got {self.begin_s}")
-        if self.seed < 0:
-            raise ValueError(f"seed must be >= 0, got {self.seed}")
-        if not self.fringe_factor > 0:
+        if not 0 <= self.seed <= 2**31 - 1:
+            raise ValueError(f"seed must be in [0, {2**31 - 1}], got {self.seed}")
+        if not (self.fringe_factor > 0 and math.isfinite(self.fringe_factor)):
             raise ValueError(f"fringe_factor must be > 0, got {self.fringe_factor}")
-        if not self.min_distance_m >= 0:
+        if not (self.min_distance_m >= 0 and math.isfinite(self.min_distance_m)):
             raise ValueError(f"min_distance_m must be >= 0, got {self.min_distance_m}")
         if not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9_.-]*", self.name):
             raise ValueError(f"name must be letters, digits, '_', '.', '-', got {self.name!r}")
@@ -273,6 +287,18 @@ def net_counts(net_file: Path) -> dict[str, int]:
     return {"edges": edges, "lanes": lanes, "junctions": junctions, "traffic_lights": len(tls)}
 
 
+def net_projection(net_file: Path) -> dict[str, Any]:
+    """The projection netconvert chose (the net's <location projParameter>) and its UTM zone,
+    recorded in build.json so a network projected into the wrong zone is visible."""
+    proj = ""
+    for _event, elem in ET.iterparse(net_file):
+        if elem.tag == "location":
+            proj = elem.get("projParameter", "")
+            break
+    zone = re.search(r"\+zone=(\d+)", proj)
+    return {"proj": proj, "utm_zone": int(zone.group(1)) if zone else None}
+
+
 def _count_elements(path: Path, tags: set[str]) -> int:
     n = 0
     for _event, elem in ET.iterparse(path):
@@ -330,12 +356,20 @@ def _build_lock(out: Path) -> Iterator[None]:
         return
     digest = hashlib.sha256(str(Path(out).resolve()).encode()).hexdigest()[:16]
     lock_path = Path(tempfile.gettempdir()) / f"memphis_sumo-build-{digest}.lock"
-    with lock_path.open("w") as fh:
+    while True:  # the holder deletes the file on release: lock it only while it is the file
+        fh = lock_path.open("a")
         fcntl.flock(fh, fcntl.LOCK_EX)
         try:
-            yield
-        finally:
-            fcntl.flock(fh, fcntl.LOCK_UN)
+            if os.stat(lock_path).st_ino == os.fstat(fh.fileno()).st_ino:
+                break
+        except FileNotFoundError:
+            pass
+        fh.close()
+    try:
+        yield
+    finally:
+        lock_path.unlink(missing_ok=True)  # no lock file per --out left in the temp dir
+        fh.close()
 
 
 def _cached(out: Path, key: str) -> NetworkBuild | None:
@@ -387,7 +421,7 @@ def build_network(
                 return cached
         created = _missing_ancestors(out.parent)
         try:
-            with atomic_directory(out) as tmp:
+            with atomic_directory(out, OUTPUT_KIND) as tmp:
                 _build_into(tmp, config, summary.path, input_sha, key, sumo_version, progress)
         except BaseException:
             for d in created:  # innermost first: remove the parents we made, if still empty
@@ -488,10 +522,11 @@ def _build_into(
         "netconvert_options": [{"option": list(o), "why": why} for o, why in NETCONVERT_OPTIONS],
         "commands": commands,
         "counts": counts,
+        "projection": net_projection(tmp / net),
         "files": {"net": net, "trips": trips, "routes": routes, "sumocfg": sumocfg},
         "routes_sha256": routes_digest(tmp / routes),
     }
-    (tmp / MANIFEST_NAME).write_text(json.dumps(manifest, indent=2) + "\n")
+    (tmp / MANIFEST_NAME).write_text(strict_json(manifest))
 
 
 def ensure_network(config: BuildConfig | None = None, progress: bool = False) -> NetworkBuild:

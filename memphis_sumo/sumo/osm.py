@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 import xml.etree.ElementTree as ET
+from array import array
 from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
@@ -40,6 +41,11 @@ PASSENGER_HIGHWAYS = frozenset(
 )
 
 COORD_DECIMALS = 7  # OSM stores 7 decimal places (~1 cm)
+# A node further than this from the median node (in latitude or longitude, ~110 km) is an
+# outlier: netconvert projects the whole file into one UTM zone, and one stray node can move it
+# (a campus loop then measured 5046 m instead of 2927). <bounds> is not the reference: real
+# extracts (SUMO's spreewaldring.osm) have nodes well outside their own <bounds>.
+OUTLIER_DEG = 1.0
 EARTH_RADIUS_M = 6_371_008.8
 
 # Text of the XML comment at the top of the generated file (no "--": XML forbids it there).
@@ -223,6 +229,26 @@ class OsmSummary:
     node_extent: tuple[float, float, float, float] | None  # same, from the node coordinates
 
 
+def _check_outliers(path: Path, lats: array, lons: array) -> None:
+    """UserError naming the first node further than OUTLIER_DEG from the median node."""
+    import numpy as np
+
+    if not lats:
+        return
+    lat, lon = np.frombuffer(lats, dtype=np.float64), np.frombuffer(lons, dtype=np.float64)
+    mid_lat, mid_lon = float(np.median(lat)), float(np.median(lon))
+    far = np.flatnonzero(
+        (np.abs(lat - mid_lat) > OUTLIER_DEG) | (np.abs(lon - mid_lon) > OUTLIER_DEG)
+    )
+    if far.size:
+        k = int(far[0])
+        raise UserError(
+            f"{path}: the node at lat={lat[k]:.7f} lon={lon[k]:.7f} (node {k + 1} of "
+            f"{lat.size}) lies more than {OUTLIER_DEG:g} degree from the other nodes (median "
+            f"{mid_lat:.4f},{mid_lon:.4f}); netconvert would project the whole network into the wrong UTM zone: remove it"
+        )
+
+
 def generate_embedded_osm(table_path: Path, out_path: Path) -> bytes:
     """Regenerate the embedded extract `out_path` from the street table; returns the bytes."""
     from memphis_sumo.atomic import atomic_write_bytes
@@ -237,8 +263,10 @@ def inspect_osm(path: Path, passenger_highways: Iterable[str] = PASSENGER_HIGHWA
     path = Path(path)
     if not path.exists():
         raise UserError(f"{path}: OSM file not found")
-    if not path.is_file():
+    if path.is_dir():
         raise UserError(f"{path}: expected an OSM XML file, got a directory")
+    if not path.is_file():
+        raise UserError(f"{path}: expected an OSM XML file, got a device, FIFO or socket")
     passenger = frozenset(passenger_highways)
     nodes = ways = drivable = 0
     highways: set[str] = set()
@@ -247,6 +275,7 @@ def inspect_osm(path: Path, passenger_highways: Iterable[str] = PASSENGER_HIGHWA
     lat_max = lon_max = -math.inf
     root_seen = False
     node_ids: set[str] = set()
+    lats, lons = array("d"), array("d")
     try:
         for event, elem in ET.iterparse(path, events=("start", "end")):
             if event == "start":
@@ -265,8 +294,15 @@ def inspect_osm(path: Path, passenger_highways: Iterable[str] = PASSENGER_HIGHWA
                 lat, lon = elem.get("lat"), elem.get("lon")
                 if lat is not None and lon is not None:
                     la, lo = float(lat), float(lon)
+                    if not (-90 <= la <= 90 and -180 <= lo <= 180):  # NaN fails too
+                        raise UserError(
+                            f"{path}: node {elem.get('id', '?')} has lat={lat}, lon={lon}: "
+                            "expected degrees in [-90, 90] and [-180, 180]"
+                        )
                     lat_min, lat_max = min(lat_min, la), max(lat_max, la)
                     lon_min, lon_max = min(lon_min, lo), max(lon_max, lo)
+                    lats.append(la)
+                    lons.append(lo)
                 elem.clear()
             elif tag == "way":
                 ways += 1
@@ -285,6 +321,7 @@ def inspect_osm(path: Path, passenger_highways: Iterable[str] = PASSENGER_HIGHWA
                     )
                 except ValueError:
                     bounds = None
+
             elif tag == "relation":
                 elem.clear()
     except ET.ParseError as exc:
@@ -293,6 +330,7 @@ def inspect_osm(path: Path, passenger_highways: Iterable[str] = PASSENGER_HIGHWA
         raise UserError(f"{path}: malformed OSM coordinates ({exc})") from None
     if not root_seen:
         raise UserError(f"{path}: not a valid XML file (empty)")
+    _check_outliers(path, lats, lons)
     if drivable == 0:
         found = ", ".join(sorted(highways)) or "none"
         raise UserError(

@@ -33,6 +33,17 @@ MASK_FILE = "mask.png"
 TRACK_FILE = "track.json"
 PREVIEW_FILE = "preview.png"
 MANIFEST_FILE = "manifest.json"
+MAX_M_PER_PX = 5.0  # [m/px] coarser than this a 3.2 m lane is under a pixel: no track left
+OUTPUT_KIND = "track"
+
+
+def pixel_cap(max_pixels: int) -> int:
+    """`max_pixels`, lowered to PIL's decompression-bomb limit: a mask over it would be written
+    and then refused (or warned about) by every `Image.open` that loads it."""
+    from PIL import Image
+
+    limit = Image.MAX_IMAGE_PIXELS
+    return int(min(max_pixels, limit)) if limit else int(max_pixels)
 
 
 @dataclass(frozen=True)
@@ -58,8 +69,11 @@ class RasteriseConfig:
     out: Path | None = None  # None: <net dir>/tracks/<circuit>-<mode>-<res>m/
 
     def validate(self) -> None:
-        if not (math.isfinite(self.m_per_px) and self.m_per_px > 0):
-            raise ValueError(f"m_per_px: expected a resolution > 0 m/px, got {self.m_per_px!r}")
+        if not (math.isfinite(self.m_per_px) and 0 < self.m_per_px <= MAX_M_PER_PX):
+            raise ValueError(
+                f"m_per_px: expected a resolution > 0 and <= {MAX_M_PER_PX:g} m/px, "
+                f"got {self.m_per_px!r}"
+            )
         if not (math.isfinite(self.margin_m) and self.margin_m >= 0):
             raise ValueError(f"margin_m: expected >= 0 m, got {self.margin_m!r}")
         if self.max_pixels < 1:
@@ -218,6 +232,7 @@ def rasterise(
     from tqdm import tqdm
 
     from memphis_sumo.atomic import atomic_directory
+    from memphis_sumo.outputs import check_output_dir
     from memphis_sumo.track.netdata import read_net
     from memphis_sumo.track.preview import render_preview
     from memphis_sumo.track.raster import drivable_parts, rasterise_parts
@@ -229,12 +244,15 @@ def rasterise(
     except ValueError as exc:
         raise UserError(f"rasterise: {exc}") from None
     started = time.perf_counter()
-    with tqdm(total=5, desc="rasterise", unit="stage", disable=not progress, leave=False) as bar:
+    with tqdm(
+        total=5, desc="rasterise", unit="stage", disable=None if progress else True, leave=False
+    ) as bar:  # disable=None: a bar only on a terminal, so errors stay one line
         net_file, approximate = _net_file(config)
         definition = circuit_definition(config)
         net = read_net(net_file)
         bar.update()
         out = default_out(config, net_file)
+        check_output_dir(out, OUTPUT_KIND, inputs=[net_file, config.circuits_file])
         key = cache_key(net.sha256, definition, config)
         if not force and _cached(out, key):
             log.debug("track %s is up to date", out)
@@ -244,8 +262,13 @@ def rasterise(
         bar.update()
         lanes, outlines = drivable_parts(net, circuit.edges if config.mode == "circuit" else None)
         mask, transform = rasterise_parts(
-            lanes, outlines, config.m_per_px, config.margin_m, config.max_pixels
+            lanes, outlines, config.m_per_px, config.margin_m, pixel_cap(config.max_pixels)
         )
+        if not mask.any():
+            raise UserError(
+                f"rasterise: no pixel of {net_file} is drivable at {config.m_per_px:g} m/px; "
+                "choose a finer resolution"
+            )
         bar.update()
         name = circuit.name if circuit is not None else net_file.name.split(".")[0]
         title = f"{name} ({config.mode} mode) on {net_file.name}"
@@ -263,7 +286,7 @@ def rasterise(
             "margin_m": config.margin_m,
             "seconds": round(time.perf_counter() - started, 3),
         }
-        with atomic_directory(out) as tmp:
+        with atomic_directory(out, OUTPUT_KIND) as tmp:
             Image.fromarray(mask).save(tmp / MASK_FILE)  # 1-bit PNG
             (tmp / TRACK_FILE).write_text(json.dumps(doc, indent=1) + "\n")
             preview.save(tmp / PREVIEW_FILE)
@@ -317,7 +340,7 @@ def load_track(directory: Path) -> Track:
     try:
         with Image.open(mask_file) as im:
             mask = np.array(im.convert("L")) > 0
-    except (UnidentifiedImageError, OSError) as exc:
+    except (UnidentifiedImageError, OSError, Image.DecompressionBombError) as exc:
         raise UserError(f"{mask_file}: not a readable PNG ({exc})") from None
     if mask.shape != (transform.height_px, transform.width_px):
         raise UserError(
