@@ -3,6 +3,7 @@ good OSM, HTTP 500, a slow answer, an HTML page, an Overpass error remark, the w
 
 from __future__ import annotations
 
+import os
 import threading
 import time
 import urllib.parse
@@ -49,6 +50,23 @@ class Handler(BaseHTTPRequestHandler):
         except (BrokenPipeError, ConnectionResetError):  # the client gave up (timeout test)
             pass
 
+    def _stream(self, piece: bytes, pause_s: float, limit_s: float) -> None:
+        """An answer without Content-Length that keeps coming (at most `limit_s` seconds and
+        64 MB, so a client without bounds sees its end instead of hanging or filling memory)."""
+        self.send_response(200)
+        self.send_header("Content-Type", "application/osm3s+xml")
+        self.end_headers()
+        self.wfile.write(b'<?xml version="1.0"?><osm version="0.6">\n')
+        stop, sent = time.monotonic() + limit_s, 0
+        try:
+            while time.monotonic() < stop and sent < 64 << 20:
+                sent += len(piece)
+                self.wfile.write(piece)
+                self.wfile.flush()
+                time.sleep(pause_s)
+        except (BrokenPipeError, ConnectionResetError):
+            pass
+
     def do_POST(self) -> None:
         length = int(self.headers.get("Content-Length", 0))
         form = urllib.parse.parse_qs(self.rfile.read(length).decode())
@@ -68,6 +86,10 @@ class Handler(BaseHTTPRequestHandler):
             self._send(200, REMARK)
         elif self.path == "/elsewhere":
             self._send(200, ELSEWHERE)
+        elif self.path == "/endless":
+            self._stream(b"<!-- " + b"x" * 65536 + b" -->\n", pause_s=0.0, limit_s=20)
+        elif self.path == "/trickle":
+            self._stream(b"<", pause_s=0.2, limit_s=10)
         else:
             self._send(404, "not found", "text/plain")
 
@@ -152,6 +174,47 @@ def test_bad_answers(server: str, tmp_path: Path, capsys, path, extra, needles) 
     code = main(["fetch-osm", "--bbox", BBOX, "--out", str(out), "--url", url, *extra])
     _one_line_error(capsys, code, url, *needles)
     assert not out.exists() and not out.parent.exists()
+
+
+def test_download_size_is_capped(server: str, tmp_path: Path, capsys) -> None:
+    out = tmp_path / "big.osm"
+    url = f"{server}/endless"
+    started = time.monotonic()
+    code = main(["fetch-osm", "--bbox", BBOX, "--out", str(out), "--url", url, "--max-mb", "2"])
+    _one_line_error(capsys, code, url, "larger than the limit of 2 MB", "--max-mb")
+    assert time.monotonic() - started < 10
+    assert not out.exists()
+
+
+def test_timeout_is_total_not_per_read(server: str, tmp_path: Path, capsys) -> None:
+    """One byte every 0.2 s never trips a per-read timeout of 1.5 s; the total one must."""
+    out = tmp_path / "slow.osm"
+    url = f"{server}/trickle"
+    started = time.monotonic()
+    code = main(["fetch-osm", "--bbox", BBOX, "--out", str(out), "--url", url, "--timeout", "1.5"])
+    elapsed = time.monotonic() - started
+    _one_line_error(capsys, code, url, "timed out", "1.5 s")
+    assert elapsed < 4, elapsed
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("value", ["0", "-1", "nan", "inf"])
+def test_bad_max_mb(tmp_path: Path, capsys, value: str) -> None:
+    out = tmp_path / "x.osm"
+    code = main(["fetch-osm", "--bbox", BBOX, "--out", str(out), "--max-mb", value])
+    _one_line_error(capsys, code, "--max-mb", "expected a number of megabytes > 0")
+
+
+def test_out_must_be_a_regular_file(tmp_path: Path, capsys) -> None:
+    fifo = tmp_path / "pipe.osm"
+    os.mkfifo(fifo)
+    code = main(["fetch-osm", "--bbox", BBOX, "--out", str(fifo), "--force"])
+    _one_line_error(capsys, code, str(fifo), "not a regular file")
+    under_file = tmp_path / "file.txt"
+    under_file.write_text("keep")
+    code = main(["fetch-osm", "--bbox", BBOX, "--out", str(under_file / "x.osm")])
+    _one_line_error(capsys, code, "is not a directory")
+    assert under_file.read_text() == "keep"
 
 
 def test_unreachable_server(tmp_path: Path, capsys) -> None:

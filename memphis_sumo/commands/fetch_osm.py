@@ -5,7 +5,11 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from memphis_sumo.sumo.fetch import DEFAULT_TIMEOUT_S, DEFAULT_URL  # stdlib-only module
+from memphis_sumo.sumo.fetch import (  # stdlib-only module
+    DEFAULT_MAX_MB,
+    DEFAULT_TIMEOUT_S,
+    DEFAULT_URL,
+)
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -37,7 +41,15 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         type=float,
         default=DEFAULT_TIMEOUT_S,
         metavar="S",
-        help="give up after S seconds; also the Overpass query timeout (default: %(default)g)",
+        help="give up after S seconds in total (connecting and downloading); also the "
+        "Overpass query timeout (default: %(default)g)",
+    )
+    p.add_argument(
+        "--max-mb",
+        type=float,
+        default=DEFAULT_MAX_MB,
+        metavar="MB",
+        help="give up when the answer exceeds MB megabytes (default: %(default)g)",
     )
     p.set_defaults(func=run)
 
@@ -46,7 +58,9 @@ def run(args: argparse.Namespace) -> int:
     from memphis_sumo.sumo.fetch import fetch_osm, parse_bbox
 
     bbox = parse_bbox(args.bbox)
-    result = fetch_osm(bbox, args.out, url=args.url, force=args.force, timeout_s=args.timeout)
+    result = fetch_osm(
+        bbox, args.out, url=args.url, force=args.force, timeout_s=args.timeout, max_mb=args.max_mb
+    )
     print(
         f"wrote {result.path} ({result.bytes} bytes: {result.nodes} nodes, {result.ways} ways, "
         f"{result.nodes_inside} nodes inside the bbox) from {result.url} in {result.seconds:.1f} s"

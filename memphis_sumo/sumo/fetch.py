@@ -2,13 +2,16 @@
 
 Standard library only (urllib). The answer is checked before anything is written: it must be OSM
 XML (not an HTML error page or an Overpass error remark) with data inside the bbox. The file is
-written atomically and never overwrites an existing one unless asked to.
+written atomically and never overwrites an existing one unless asked to. The download is bounded
+in total time (`timeout_s`, not per read) and in size (`max_mb`).
 """
 
 from __future__ import annotations
 
+import http.client
 import logging
 import math
+import threading
 import time
 import urllib.error
 import urllib.parse
@@ -19,6 +22,7 @@ from pathlib import Path
 
 from memphis_sumo.atomic import atomic_write_bytes
 from memphis_sumo.errors import UserError
+from memphis_sumo.outputs import check_output_file
 
 log = logging.getLogger(__name__)
 
@@ -26,6 +30,8 @@ DEFAULT_URL = "https://overpass-api.de/api/interpreter"
 DEFAULT_TIMEOUT_S = 180.0
 USER_AGENT = "memphis-sumo-fetch-osm/0.1 (Python urllib)"
 CHUNK_BYTES = 1 << 16
+# The answer is held in memory and parsed as a whole (several times its size), so it is capped.
+DEFAULT_MAX_MB = 512.0
 
 
 @dataclass(frozen=True)
@@ -102,7 +108,43 @@ class FetchResult:
     seconds: float
 
 
-def _download(url: str, body: bytes, timeout_s: float, progress: bool) -> bytes:
+def _download(url: str, body: bytes, timeout_s: float, progress: bool, max_bytes: int) -> bytes:
+    """POST `body` and read the answer, bounded in total time and size.
+
+    The transfer runs in a daemon thread the caller waits for at most `timeout_s`: urllib's
+    timeout is per socket operation, so a server trickling one byte at a time would otherwise
+    never time out. The reader also stops past `max_bytes` (an endless answer)."""
+    result: dict[str, object] = {}
+    cancel = threading.Event()
+    deadline = time.monotonic() + timeout_s
+    worker = threading.Thread(
+        target=_transfer,
+        args=(url, body, timeout_s, progress, max_bytes, deadline, cancel, result),
+        name="fetch-osm-download",
+        daemon=True,
+    )
+    worker.start()
+    worker.join(timeout_s + 0.5)  # the reader checks the deadline itself; this is the backstop
+    if worker.is_alive():
+        cancel.set()
+        raise UserError(
+            f"{url}: no complete answer within {timeout_s:g} s (timed out; try --timeout)"
+        )
+    if "error" in result:
+        raise result["error"]  # type: ignore[misc]
+    return result["data"]  # type: ignore[return-value]
+
+
+def _transfer(
+    url: str,
+    body: bytes,
+    timeout_s: float,
+    progress: bool,
+    max_bytes: int,
+    deadline: float,
+    cancel: threading.Event,
+    result: dict[str, object],
+) -> None:
     from tqdm import tqdm
 
     request = urllib.request.Request(
@@ -114,12 +156,17 @@ def _download(url: str, body: bytes, timeout_s: float, progress: bool) -> bytes:
         },
         method="POST",
     )
-    deadline = time.monotonic() + timeout_s
     timed_out = f"{url}: no complete answer within {timeout_s:g} s (timed out; try --timeout)"
+    too_big = (
+        f"{url}: the answer is larger than the limit of {max_bytes / 1e6:g} MB "
+        "(a smaller --bbox, or a larger --max-mb)"
+    )
     try:
         with urllib.request.urlopen(request, timeout=timeout_s) as response:
             total = response.headers.get("Content-Length")
-            chunks = []
+            if total and total.isdigit() and int(total) > max_bytes:
+                raise UserError(too_big)
+            chunks, size = [], 0
             with tqdm(
                 total=int(total) if total and total.isdigit() else None,
                 unit="B",
@@ -129,24 +176,30 @@ def _download(url: str, body: bytes, timeout_s: float, progress: bool) -> bytes:
                 leave=False,
             ) as bar:
                 while True:
-                    if time.monotonic() > deadline:
+                    if cancel.is_set() or time.monotonic() > deadline:
                         raise UserError(timed_out)
-                    chunk = response.read(CHUNK_BYTES)
+                    chunk = response.read1(CHUNK_BYTES)  # what has arrived, not a full chunk
                     if not chunk:
                         break
+                    size += len(chunk)
+                    if size > max_bytes:
+                        raise UserError(too_big)
                     chunks.append(chunk)
                     bar.update(len(chunk))
-            return b"".join(chunks)
+            result["data"] = b"".join(chunks)
+    except UserError as exc:
+        result["error"] = exc
     except urllib.error.HTTPError as exc:
-        raise UserError(f"{url}: HTTP error {exc.code} {exc.reason}".rstrip()) from None
+        result["error"] = UserError(f"{url}: HTTP error {exc.code} {exc.reason}".rstrip())
     except urllib.error.URLError as exc:
         if isinstance(exc.reason, TimeoutError):
-            raise UserError(timed_out) from None
-        raise UserError(f"{url}: cannot reach the server ({exc.reason})") from None
+            result["error"] = UserError(timed_out)
+        else:
+            result["error"] = UserError(f"{url}: cannot reach the server ({exc.reason})")
     except TimeoutError:
-        raise UserError(timed_out) from None
-    except (ConnectionError, OSError) as exc:
-        raise UserError(f"{url}: connection failed ({exc})") from None
+        result["error"] = UserError(timed_out)
+    except (ConnectionError, OSError, http.client.HTTPException) as exc:
+        result["error"] = UserError(f"{url}: connection failed ({exc})")
 
 
 def check_answer(data: bytes, bbox: BBox, url: str) -> tuple[int, int, int]:
@@ -204,26 +257,30 @@ def fetch_osm(
     force: bool = False,
     timeout_s: float = DEFAULT_TIMEOUT_S,
     progress: bool = True,
+    max_mb: float = DEFAULT_MAX_MB,
 ) -> FetchResult:
-    """Download the highways in `bbox` from the Overpass API at `url` into `out` (OSM XML)."""
+    """Download the highways in `bbox` from the Overpass API at `url` into `out` (OSM XML),
+    within `timeout_s` seconds in total and `max_mb` megabytes."""
     try:
         bbox.validate()
     except ValueError as exc:
         raise UserError(f"bbox {bbox.overpass()}: {exc}") from None
     if not (timeout_s > 0 and math.isfinite(timeout_s)):
         raise UserError(f"--timeout {timeout_s:g}: expected a number of seconds > 0")
+    if not (max_mb > 0 and math.isfinite(max_mb)):
+        raise UserError(f"--max-mb {max_mb:g}: expected a number of megabytes > 0")
     scheme = urllib.parse.urlparse(url).scheme
     if scheme not in ("http", "https"):
         raise UserError(f"--url {url!r}: expected an http:// or https:// Overpass API URL")
     out = Path(out)
-    if out.is_dir():
-        raise UserError(f"{out}: is a directory; expected a file path for the OSM XML")
+    check_output_file(out, "--out")
     if out.exists() and not force:
         raise UserError(f"{out}: already exists; use --force to overwrite it")
     query = overpass_query(bbox, timeout_s)
     log.info("POST %s\n%s", url, query)
     t0 = time.perf_counter()
-    data = _download(url, urllib.parse.urlencode({"data": query}).encode(), timeout_s, progress)
+    body = urllib.parse.urlencode({"data": query}).encode()
+    data = _download(url, body, timeout_s, progress, int(max_mb * 1e6))
     nodes, ways, inside = check_answer(data, bbox, url)
     data = _with_bounds(data, bbox)
     atomic_write_bytes(out, data)
