@@ -11,11 +11,15 @@ for parallel libsumo envs use subprocesses (`envs.traffic_vector`).
 from __future__ import annotations
 
 import contextlib
+import ctypes
+import functools
 import io
 import itertools
 import logging
 import os
+import signal
 import subprocess
+import sys
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, Literal
@@ -142,10 +146,9 @@ class Backend:
             self.label = f"memphis-{os.getpid()}-{next(_labels)}"
             self._api = self._start_traci(traci, cmd)
             self._process = getattr(self._api, "_process", None)
-            try:  # the per-step counts then arrive with each step's answer: no round trips
+            # the per-step counts then arrive with each step's answer: no round trips
+            with self._guard("simulation.subscribe"):
                 self._api.simulation.subscribe(list(STEP_COUNT_VARS))
-            except self._errors as exc:
-                raise self._fail("simulation.subscribe", exc) from None
         log.debug("started %s (%s): %s", self.name, self.label or "in-process", " ".join(cmd))
 
     def _start_traci(self, traci: Any, cmd: list[str]) -> Any:
@@ -153,11 +156,7 @@ class Backend:
         whole second before its first retry, which dominated every restart)."""
         for _attempt in range(3):  # a port taken between choosing and binding: try another
             port = traci.getFreeSocketPort()
-            process = subprocess.Popen(
-                [*cmd, "--remote-port", str(port)],
-                stdout=subprocess.DEVNULL,
-                stdin=subprocess.DEVNULL,
-            )
+            process = spawn_sumo([*cmd, "--remote-port", str(port)])
             try:
                 # traci prints " Retrying in ... seconds" while sumo boots: keep stdout clean
                 with contextlib.redirect_stdout(io.StringIO()):
@@ -207,6 +206,11 @@ class Backend:
 
     # --- simulation ----------------------------------------------------------------------
 
+    def _guard(self, what: str, subject: str = "") -> _Guard:
+        """`with self._guard("call", id):` turns the API's errors into one `SumoError` naming
+        the call (and whether sumo died): the one place every domain method fails through."""
+        return _Guard(self, what, subject)
+
     def _fail(self, what: str, exc: BaseException) -> SumoError:
         if self._process is not None and self._process.poll() is not None:
             return SumoError(f"sumo exited with code {self._process.returncode} ({what}: {exc})")
@@ -214,34 +218,21 @@ class Backend:
 
     def step(self) -> None:
         """Advance SUMO by one step."""
-        try:
+        with self._guard("simulationStep"):
             self._api.simulationStep()
-        except self._errors as exc:
-            raise self._fail("simulationStep", exc) from None
 
     def time_s(self) -> float:
-        try:
+        with self._guard("getTime"):
             return float(self._api.simulation.getTime())
-        except self._errors as exc:
-            raise self._fail("getTime", exc) from None
 
     def running_count(self) -> int:
         """Vehicles currently on the road (the ego included if it is in)."""
-        try:
+        with self._guard("vehicle.getIDCount"):
             return int(self._api.vehicle.getIDCount())
-        except self._errors as exc:
-            raise self._fail("vehicle.getIDCount", exc) from None
-
-    def teleports_started(self) -> int:
-        """Vehicles that started a teleport in the last step."""
-        try:
-            return int(self._api.simulation.getStartingTeleportNumber())
-        except self._errors as exc:
-            raise self._fail("getStartingTeleportNumber", exc) from None
 
     def step_counts(self) -> tuple[int, int, int]:
         """(departed, arrived, teleports started) in the last step: cheap running totals."""
-        try:
+        with self._guard("step counts"):
             if self.name == "libsumo":
                 sim = self._api.simulation
                 return (
@@ -251,28 +242,15 @@ class Backend:
                 )
             r = self._api.simulation.getSubscriptionResults()
             return tuple(int(r.get(v, 0)) for v in STEP_COUNT_VARS)  # type: ignore[return-value]
-        except self._errors as exc:
-            raise self._fail("step counts", exc) from None
-
-    def pending_count(self) -> int:
-        """Vehicles loaded but still waiting to depart plus those running (SUMO's minimum)."""
-        try:
-            return int(self._api.simulation.getMinExpectedNumber())
-        except self._errors as exc:
-            raise self._fail("getMinExpectedNumber", exc) from None
 
     def save_state(self, path: str) -> None:
-        try:
+        with self._guard("saveState"):
             self._api.simulation.saveState(path)
-        except self._errors as exc:
-            raise self._fail("saveState", exc) from None
 
     def road_at(self, x_m: float, y_m: float) -> str:
         """The id of the edge nearest to SUMO x/y (for the ego's first route)."""
-        try:
+        with self._guard("convertRoad"):
             edge, _pos, _lane = self._api.simulation.convertRoad(x_m, y_m, False, "passenger")
-        except self._errors as exc:
-            raise self._fail("convertRoad", exc) from None
         return str(edge)
 
     # --- the ego -------------------------------------------------------------------------
@@ -297,7 +275,7 @@ class Backend:
         api = self._api
         type_id = f"{ego_id}_type"
         route_id = f"{ego_id}_route"
-        try:
+        with self._guard("inserting", ego_id):
             if type_id not in api.vehicletype.getIDList():
                 api.vehicletype.copy(base_type, type_id)
                 api.vehicletype.setLength(type_id, length_m)
@@ -311,63 +289,92 @@ class Backend:
             api.vehicle.setSpeedMode(ego_id, 0)
             api.vehicle.setLaneChangeMode(ego_id, 0)
             api.vehicle.moveToXY(ego_id, "", -1, x_m, y_m, angle_deg, 2)
-        except self._errors as exc:
-            raise self._fail(f"inserting {ego_id}", exc) from None
 
     def remove(self, vehicle_id: str) -> None:
-        try:
+        with self._guard("removing", vehicle_id):
             self._api.vehicle.remove(vehicle_id)
-        except self._errors as exc:
-            raise self._fail(f"removing {vehicle_id}", exc) from None
 
     def move(self, vehicle_id: str, x_m: float, y_m: float, angle_deg: float) -> None:
         """Place a vehicle at SUMO x/y (front bumper centre) with SUMO angle (deg, cw from N)."""
-        try:
+        with self._guard("moveToXY", vehicle_id):
             self._api.vehicle.moveToXY(vehicle_id, "", -1, x_m, y_m, angle_deg, 2)
-        except self._errors as exc:
-            raise self._fail(f"moveToXY {vehicle_id}", exc) from None
-
-    def set_speed(self, vehicle_id: str, speed_mps: float) -> None:
-        try:
-            self._api.vehicle.setSpeed(vehicle_id, speed_mps)
-        except self._errors as exc:
-            raise self._fail(f"setSpeed {vehicle_id}", exc) from None
 
     def subscribe_vehicle(self, vehicle_id: str) -> None:
         """Subscribe to one variable of `vehicle_id` so `is_present` costs no extra call."""
-        try:
+        with self._guard("subscribe", vehicle_id):
             self._api.vehicle.subscribe(vehicle_id, [VAR_ROAD_ID])
-        except self._errors as exc:
-            raise self._fail(f"subscribe {vehicle_id}", exc) from None
 
     def is_present(self, vehicle_id: str) -> bool:
         """Whether a subscribed vehicle is still in the simulation after the last step."""
-        try:
+        with self._guard("getSubscriptionResults", vehicle_id):
             return bool(self._api.vehicle.getSubscriptionResults(vehicle_id))
-        except self._errors as exc:
-            raise self._fail(f"getSubscriptionResults {vehicle_id}", exc) from None
 
     def subscribe_context(self, vehicle_id: str, radius_m: float) -> None:
         """Subscribe to position, angle, length, width of every vehicle within `radius_m`."""
-        try:
+        with self._guard("subscribeContext", vehicle_id):
             self._api.vehicle.subscribeContext(
                 vehicle_id, CMD_GET_VEHICLE_VARIABLE, float(radius_m), list(CONTEXT_VARS)
             )
-        except self._errors as exc:
-            raise self._fail(f"subscribeContext {vehicle_id}", exc) from None
 
     def context(self, vehicle_id: str) -> dict[str, dict[int, Any]]:
         """{vehicle id: {var: value}} from the context subscription of `vehicle_id`."""
-        try:
+        with self._guard("getContextSubscriptionResults", vehicle_id):
             return self._api.vehicle.getContextSubscriptionResults(vehicle_id) or {}
-        except self._errors as exc:
-            raise self._fail(f"getContextSubscriptionResults {vehicle_id}", exc) from None
 
     def vehicle_ids(self) -> list[str]:
-        try:
+        with self._guard("vehicle.getIDList"):
             return list(self._api.vehicle.getIDList())
-        except self._errors as exc:
-            raise self._fail("vehicle.getIDList", exc) from None
+
+
+class _Guard:
+    """The context manager behind `Backend._guard` (a plain class: it wraps every step, and a
+    generator-based one costs more; the message is only formatted on failure)."""
+
+    __slots__ = ("backend", "what", "subject")
+
+    def __init__(self, backend: Backend, what: str, subject: str) -> None:
+        self.backend, self.what, self.subject = backend, what, subject
+
+    def __enter__(self) -> None:
+        return None
+
+    def __exit__(self, exc_type: Any, exc: Any, tb: Any) -> bool:
+        if exc_type is not None and issubclass(exc_type, self.backend._errors):
+            what = f"{self.what} {self.subject}" if self.subject else self.what
+            raise self.backend._fail(what, exc) from None
+        return False
+
+
+def spawn_sumo(argv: Sequence[str]) -> subprocess.Popen:
+    """Start a sumo process that dies with this one (Linux: PR_SET_PDEATHSIG). A traci sumo
+    waits for its client forever: without this, killing the client while sumo starts left a
+    sumo listening on its port for good."""
+    kwargs: dict[str, Any] = {"stdout": subprocess.DEVNULL, "stdin": subprocess.DEVNULL}
+    prctl = _prctl()
+    if prctl is not None:
+        parent = os.getpid()
+
+        def die_with_parent() -> None:  # runs in the child between fork and exec
+            prctl(_PR_SET_PDEATHSIG, signal.SIGKILL)
+            if os.getppid() != parent:  # the parent died before prctl took effect
+                os._exit(1)
+
+        kwargs["preexec_fn"] = die_with_parent
+    return subprocess.Popen(list(argv), **kwargs)
+
+
+_PR_SET_PDEATHSIG = 1
+
+
+@functools.cache
+def _prctl() -> Any:
+    """libc's prctl, resolved in the parent (the child after fork only calls it), or None."""
+    if not sys.platform.startswith("linux"):  # pragma: no cover
+        return None
+    try:
+        return ctypes.CDLL(None, use_errno=True).prctl
+    except (OSError, AttributeError):  # pragma: no cover
+        return None
 
 
 def live_sumo_pids(marker: str) -> list[int]:
