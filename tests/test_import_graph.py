@@ -39,7 +39,7 @@ ALLOWED = {
     },  # fmt: skip
     "tune": {"base", "sim", "track", "envs", "scenario", "agents", "report", "experiments"},
 }
-BASE_MODULES = {"errors", "config", "paths", "atomic", "outputs", "__init__"}
+BASE_MODULES = {"errors", "config", "paths", "atomic", "outputs", "checks", "__init__"}
 
 
 def module_name(path: Path) -> str:

@@ -56,6 +56,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from memphis_sumo.outputs import check_output_dir
+
+    check_output_dir(args.out, "report")  # never replace a directory demo did not write
     from memphis_sumo.errors import UserError
     from memphis_sumo.experiments.demo import DemoConfig, run_demo
     from memphis_sumo.scenario import load_scenario
