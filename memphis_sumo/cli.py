@@ -21,6 +21,7 @@ COMMANDS = (
     "compare",
     "traffic",
     "demo",
+    "sweep",
 )
 
 

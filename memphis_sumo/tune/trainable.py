@@ -1,0 +1,83 @@
+"""One Tune trial = one of our training runs, through `agents.train.train` like `memphis-sumo train`.
+
+`sweep_trial` trains one point of a sweep's space (its own run directory: config.json,
+episodes.csv, tb/, last.pt, best.pt) and reports every periodic greedy evaluation to Tune, which
+is what a scheduler such as ASHA acts on. A trial restarted by a resumed sweep continues its
+run directory from last.pt.
+(`engine` holds the trial of a compare run.)
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+from typing import Any
+
+# metrics a trial reports after each periodic evaluation (the evaluation summary's numbers)
+REPORTED = (
+    "score",
+    "lap_completion_rate",
+    "mean_progress",
+    "mean_reward",
+    "std_reward",
+    "crashes_per_km",
+    "episode",
+    "global_step",
+)
+
+
+def build_run(config: dict[str, Any]):
+    """`(TrainConfig, make_env, make_vec, make_eval_env)` for one trial's resolved config."""
+    from memphis_sumo.agents.algorithms import AgentConfig, make_config
+    from memphis_sumo.agents.envs import env_factories
+    from memphis_sumo.agents.train import TrainConfig
+    from memphis_sumo.config import from_dict, to_dict
+
+    agent_values = dict(config["agent"])
+    algo = agent_values.pop("algo", config["algo"])
+    base = to_dict(make_config(algo, config["profile"]))
+    agent = from_dict(AgentConfig, {**base, **agent_values}, "trial agent config")
+    env = dict(config["env"])
+    scenario = None if config["scenario"] is None else Path(config["scenario"])
+    overrides = {"random_spawn": True, **env}
+    if config["max_episode_steps"] is not None:
+        overrides["max_steps"] = config["max_episode_steps"]
+    make_env, make_vec = env_factories(scenario, **overrides)
+    make_eval_env, _ = env_factories(scenario, random_spawn=True, **env)  # the env's own limit
+    budget = from_dict(TrainConfig, config["train"], "trial train config")
+    train_config = dataclasses.replace(
+        budget,
+        agent=agent,
+        seed=int(config["seed"]),
+        scenario=config["scenario"],
+        env_options=overrides,
+    )
+    return train_config, make_env, make_vec, make_eval_env
+
+
+def sweep_trial(config: dict[str, Any]) -> None:
+    """Train one sweep point; report each periodic evaluation (and the final one) to Tune."""
+    from ray import tune
+
+    from memphis_sumo.agents.train import train
+
+    train_config, make_env, make_vec, make_eval_env = build_run(config)
+    if config.get("runs_root"):
+        run_dir = Path(config["runs_root"]) / tune.get_context().get_trial_id()
+    else:  # URI storage: the trial's working dir, uploaded to storage as an artifact
+        run_dir = Path.cwd() / "run"
+
+    def report(evaluation: dict[str, Any]) -> None:
+        metrics = {k: float(evaluation[k]) for k in REPORTED}
+        tune.report({**metrics, "run_dir": str(run_dir)})
+
+    train(
+        train_config,
+        run_dir,
+        make_env,
+        make_vec,
+        resume=(run_dir / "last.pt").exists(),  # restarted by a resumed sweep
+        progress_bar=False,
+        make_eval_env=make_eval_env,
+        on_evaluation=report,
+    )
