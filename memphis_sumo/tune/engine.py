@@ -143,20 +143,21 @@ def run_specs_on_ray(
 
     by_name = {s.name: s for s in specs}
     storage = Path(storage).resolve()
+    tuner_name = f"compare-{time.strftime('%Y%m%d-%H%M%S')}"
     with ray_session(address, num_cpus) as cpus:
         say(f"[compare] engine ray: {len(specs)} runs as trials on {cpus:g} CPUs")
         tuner = tune.Tuner(
             tune.with_resources(_trial, {"cpu": 1}),
             param_space={"run": tune.grid_search(list(by_name)), "specs": by_name},
             run_config=tune.RunConfig(
-                name=f"compare-{time.strftime('%Y%m%d-%H%M%S')}",
+                name=tuner_name,
                 storage_path=str(storage),
                 failure_config=tune.FailureConfig(max_failures=0),
                 verbose=0,
             ),
         )
         results = tuner.fit()
-        statuses = trial_statuses(results)
+    statuses = trial_statuses(results, f"{storage}/{tuner_name}")
     failed = []
     for result in results:
         name = result.config["run"]

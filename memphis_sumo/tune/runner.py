@@ -59,10 +59,34 @@ def trial_error(error: BaseException) -> str:
     return f"{type(cause).__name__}: {lines[-1] if lines else ''}".strip()
 
 
-def trial_statuses(results: Any) -> dict[str, str]:
-    """Trial path -> Tune status (TERMINATED, ERROR, PENDING, ...) for a ResultGrid."""
+def trial_statuses(results: Any, experiment: str) -> dict[str, str]:
+    """Trial path -> status (TERMINATED, ERROR, RUNNING, PENDING, ...) as the experiment state
+    on storage records it: what a resume acts on. (After Ctrl-C, Tune's in-memory trials all
+    read TERMINATED; the saved state keeps the interrupted ones RUNNING or PENDING.)"""
     trials = getattr(getattr(results, "_experiment_analysis", None), "trials", [])
-    return {t.path: t.status for t in trials}
+    saved = _saved_statuses(experiment)
+    return {t.path: saved.get(t.trial_id, t.status) for t in trials}
+
+
+def _saved_statuses(experiment: str) -> dict[str, str]:
+    """Trial id -> status from the newest experiment_state-*.json under `experiment`."""
+    import pyarrow.fs
+
+    try:
+        fs, root = pyarrow.fs.FileSystem.from_uri(experiment)
+        infos = fs.get_file_info(pyarrow.fs.FileSelector(root))
+        states = sorted(i.path for i in infos if Path(i.path).name.startswith("experiment_state"))
+        if not states:
+            return {}
+        with fs.open_input_stream(states[-1]) as fh:
+            state = json.loads(fh.read())
+    except (OSError, ValueError):
+        return {}
+    out = {}
+    for entry in state.get("trial_data", []):
+        trial = json.loads(entry[0])
+        out[trial["trial_id"]] = trial["status"]
+    return out
 
 
 @dataclass(frozen=True)
@@ -124,6 +148,7 @@ def run_sweep(
                     mode="max",
                     num_samples=spec.num_samples,
                     scheduler=_scheduler(spec),
+                    trial_name_creator=_trial_name,
                 ),
                 run_config=tune.RunConfig(
                     name=spec.name,
@@ -134,7 +159,7 @@ def run_sweep(
                 ),
             )
         results = tuner.fit()
-        statuses = trial_statuses(results)
+    statuses = trial_statuses(results, experiment)
     rows = [_row(result, statuses.get(result.path, "?"), spec) for result in results]
     rows.sort(key=lambda r: r["trial"])
     best = best_config(rows)
@@ -143,6 +168,11 @@ def run_sweep(
     with atomic_directory(report_dir) as tmp:
         write_report(tmp, spec, rows, best, experiment, interrupted)
     return SweepResult(rows, best, report_dir, experiment, interrupted)
+
+
+def _trial_name(trial: Any) -> str:
+    """`trial_<id>` (Tune's default names the wrapped function: `sweep_trial_{}_<id>`)."""
+    return f"trial_{trial.trial_id}"
 
 
 def _scheduler(spec: SweepSpec) -> Any:

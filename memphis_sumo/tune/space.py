@@ -241,8 +241,8 @@ def _positive(path: Path, where: str, value: Any) -> int:
 
 def _seeds(path: Path, value: Any) -> tuple[int, ...]:
     """`seeds = N` (seeds 0..N-1) or an explicit list of distinct integers."""
-    if isinstance(value, int) and not isinstance(value, bool):
-        return tuple(range(_positive(path, "[sweep].seeds", value)))
+    if isinstance(value, int) and not isinstance(value, bool) and value >= 1:
+        return tuple(range(value))
     if (
         isinstance(value, list)
         and value
