@@ -253,3 +253,38 @@ def test_the_example_sweep_file_is_valid_and_the_cli_does_not_import_ray():
     done = subprocess.run([PYTHON, "-c", code], env=env_with_repo(), capture_output=True, text=True)
     assert done.returncode == 0, done.stderr
     assert "shared storage" in done.stdout
+
+
+@pytest.mark.slow
+def test_compare_on_ray_gives_the_sequential_runs_results(tmp_path):
+    """Same seeds, an episode budget (a wall-time budget would make both non-deterministic):
+    `--engine ray` trains and evaluates every run exactly as `--engine local` does."""
+    from memphis_sumo.agents.compare import CompareConfig, run_compare
+
+    config = CompareConfig(
+        seeds=1,
+        algos=("dqn", "vanilla-nn"),
+        episodes=4,
+        minutes_per_run=30.0,
+        max_episode_steps=100,
+        eval_episodes=1,
+    )
+    said: dict[str, list[str]] = {"local": [], "ray": []}
+    for engine in ("local", "ray"):
+        out = tmp_path / engine
+        run_compare(config, out, progress_bar=False, say=said[engine].append, engine=engine)
+    assert any("engine ray: 2 runs as trials" in m for m in said["ray"])
+
+    def per_run(engine: str) -> list[dict]:
+        runs = json.loads((tmp_path / engine / "report" / "results.json").read_text())["runs"]
+        return [{k: v for k, v in r.items() if k != "dir"} for r in runs]
+
+    assert per_run("ray") == per_run("local")
+    for name in ("dqn-0", "vanilla-nn-0"):
+        local, ray = (tmp_path / e / "runs" / name for e in ("local", "ray"))
+        assert (ray / "eval.json").read_text() == (local / "eval.json").read_text()
+        rows = [
+            [line.rsplit(",", 1)[0] for line in (d / "episodes.csv").read_text().splitlines()]
+            for d in (local, ray)
+        ]  # every column but elapsed_s (the last)
+        assert rows[0] == rows[1] and len(rows[0]) == 5

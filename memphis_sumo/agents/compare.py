@@ -80,8 +80,11 @@ def run_compare(
     out_dir: Path,
     progress_bar: bool = True,
     say: Callable[[str], None] = print,
+    engine: str = "local",
 ) -> Path:
-    """Train, evaluate and report; returns the report directory."""
+    """Train, evaluate and report; returns the report directory.
+
+    `engine="ray"`: the runs as Ray Tune trials side by side (`memphis_sumo.tune.engine`)."""
     config.validate()
     out_dir = Path(out_dir)
     scenario = None if config.scenario is None else Path(config.scenario)
@@ -92,7 +95,11 @@ def run_compare(
     eval_env = eval_env_factory()
 
     runs: list[dict[str, Any]] = []
-    for algo in config.algos:
+    if engine == "ray":
+        from memphis_sumo.tune.engine import compare_on_ray
+
+        runs = compare_on_ray(config, out_dir, say=say)
+    for algo in config.algos if engine == "local" else ():
         for seed in range(config.seeds):
             run_dir = out_dir / "runs" / f"{algo}-{seed}"
             tc = TrainConfig(

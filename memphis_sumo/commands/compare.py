@@ -70,6 +70,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         default=Path("runs/compare"),
         help="output directory (default: runs/compare)",
     )
+    p.add_argument(
+        "--engine",
+        choices=("local", "ray"),
+        default="local",
+        help="local: the runs one after another in this process (default); ray: the runs as "
+        "Ray Tune trials side by side, one CPU each, on a local Ray or on the cluster in "
+        "RAY_ADDRESS (then --out must be on storage every node shares)",
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.set_defaults(func=run)
 
@@ -110,6 +118,6 @@ def run(args: argparse.Namespace) -> int:
         f"compare: {len(algos)} algorithms x {args.seeds} seeds, at most "
         f"{estimated_minutes(config):.0f} min; runs in {args.out / 'runs'}"
     )
-    report = run_compare(config, args.out, progress_bar=not args.no_progress)
+    report = run_compare(config, args.out, progress_bar=not args.no_progress, engine=args.engine)
     print(f"report: {report / 'report.md'}")
     return 0
