@@ -23,7 +23,17 @@ ALLOWED = {
     "scenario": {"base", "sim", "sumo", "track", "envs"},
     "agents": {"base", "sim", "track", "envs", "scenario"},
     "report": {"base"},
-    "experiments": {"base", "sim", "sumo", "track", "envs", "scenario", "agents", "report"},
+    "experiments": {
+        "base",
+        "sim",
+        "sumo",
+        "track",
+        "envs",
+        "scenario",
+        "agents",
+        "report",
+        "tune",
+    },  # fmt: skip
     "commands": {
         "base",
         "sim",
@@ -37,7 +47,7 @@ ALLOWED = {
         "tune",
         "commands",
     },  # fmt: skip
-    "tune": {"base", "sim", "track", "envs", "scenario", "agents", "report", "experiments"},
+    "tune": {"base", "sim", "track", "envs", "scenario", "agents", "report"},
 }
 BASE_MODULES = {"errors", "config", "paths", "atomic", "outputs", "checks", "__init__"}
 

@@ -30,7 +30,10 @@ def test_evaluate_corrupt_model(capsys, tmp_path):
     "argv, message",
     [
         (["train", "--algo", "dqn", "--episodes", "0"], "--episodes: expected an integer >= 1"),
-        (["train", "--algo", "dqn", "--max-minutes", "-1"], "--max-minutes -1: expected a finite number > 0"),
+        (
+            ["train", "--algo", "dqn", "--max-minutes", "-1"],
+            "--max-minutes -1: expected a finite number > 0",
+        ),
         (["train", "--algo", "dqn", "--num-envs", "0"], "--num-envs: expected an integer >= 1"),
         (["train", "--algo", "dqn", "--confirm-episodes", "-1"], "--confirm-episodes: expected"),
         (["train", "--algo", "dqn", "--confirm-episodes", "9990"], "at most 10000"),
