@@ -70,11 +70,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     p.add_argument(
         "--mode",
-        choices=("circuit", "network"),
+        choices=("circuit", "network", "lanes"),
         default="circuit",
         help="'circuit': only the circuit's streets (both directions) and junctions are "
         "drivable, a closed corridor as in the paper; 'network': every road a passenger car "
-        "may use (default: %(default)s)",
+        "may use; 'lanes': only the lanes of the circuit's direction of travel and the junction "
+        "connections of its turns (drive on your own side) (default: %(default)s)",
     )
     p.add_argument(
         "--resolution",

@@ -51,7 +51,7 @@ class RasteriseConfig:
     via_xy: tuple[tuple[float, float], ...] | None = None  # SUMO (x, y) metres
     edges: tuple[str, ...] | None = None
     circuits_file: Path | None = None  # None: osm/uofm_streets.toml
-    mode: Literal["circuit", "network"] = "circuit"
+    mode: Literal["circuit", "network", "lanes"] = "circuit"  # lanes: memphis_sumo.track.lanes
     m_per_px: float = DEFAULT_M_PER_PX
     margin_m: float = DEFAULT_MARGIN_M
     max_pixels: int = DEFAULT_MAX_PIXELS
@@ -64,14 +64,16 @@ class RasteriseConfig:
             raise ValueError(f"margin_m: expected >= 0 m, got {self.margin_m!r}")
         if self.max_pixels < 1:
             raise ValueError(f"max_pixels: expected >= 1, got {self.max_pixels!r}")
-        if self.mode not in ("circuit", "network"):
-            raise ValueError(f"mode: expected 'circuit' or 'network', got {self.mode!r}")
+        if self.mode not in ("circuit", "network", "lanes"):
+            raise ValueError(f"mode: expected 'circuit', 'network' or 'lanes', got {self.mode!r}")
         if sum(v is not None for v in (self.via, self.via_xy, self.edges)) > 1:
             raise ValueError("give at most one of via, via_xy and edges")
         if self.circuit is None and (self.via or self.via_xy or self.edges):
             raise ValueError("via/via_xy/edges need a circuit name")
-        if self.circuit is None and self.mode == "circuit":
-            raise ValueError("circuit mode needs a circuit (circuit=None only in network mode)")
+        if self.circuit is None and self.mode != "network":
+            raise ValueError(
+                f"{self.mode} mode needs a circuit (circuit=None only in network mode)"
+            )
 
 
 @dataclass(frozen=True, eq=False)
@@ -242,7 +244,13 @@ def rasterise(
 
         circuit = make_circuit(net, definition) if definition is not None else None
         bar.update()
-        lanes, outlines = drivable_parts(net, circuit.edges if config.mode == "circuit" else None)
+        if config.mode == "lanes":  # the ego's own side only (memphis_sumo.track.lanes)
+            from memphis_sumo.track.lanes import lane_track_parts
+
+            circuit, lanes, outlines = lane_track_parts(net, circuit)
+        else:
+            edges = circuit.edges if config.mode == "circuit" else None
+            lanes, outlines = drivable_parts(net, edges)
         mask, transform = rasterise_parts(
             lanes, outlines, config.m_per_px, config.margin_m, config.max_pixels
         )
