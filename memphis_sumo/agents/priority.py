@@ -52,3 +52,70 @@ class PriorityPolicy:
     def act(self, obs: np.ndarray) -> np.ndarray:
         """Actions, shape `(N,)`, for observations of shape `(N, obs_size)`."""
         return priority_actions(obs, self.margin)
+
+
+class SpeedAwarePriorityPolicy:
+    """The priority rule with speed control, for the 'steer+speed' action set (issue 12).
+
+    Steering is the priority rule on the rays, except with a wall within `corner_look_m`
+    straight ahead (a corner of the one-lane corridor), where it turns toward the freer of
+    the two rays beside the middle one (when it reads 30% more). Speed: brake for a red (or a stoppable yellow)
+    light within stopping distance, brake for something straight ahead within stopping
+    distance while the rule says go straight (a vehicle), hold `corner_speed_mps` while the
+    rule turns (the front ray then sees the corner's wall), otherwise accelerate (the env
+    caps the speed at the lane's limit). Needs observe_speed and observe_signal: the
+    observation is the rays, speed / speed_norm_mps, signal state and distance / range.
+    """
+
+    name = "speed-aware"
+
+    def __init__(
+        self,
+        num_sensors: int,
+        ray_range_m: float,
+        speed_norm_mps: float,
+        signal_range_m: float,
+        margin: float = 0.1,
+        comfort_decel_mps2: float = 3.0,
+        reaction_s: float = 1.0,
+        gap_m: float = 4.0,
+        corner_speed_mps: float = 4.0,
+        corner_look_m: float = 12.0,
+    ) -> None:
+        self.num_sensors = int(num_sensors)
+        self.obs_size = self.num_sensors + 3
+        self.ray_range_m = float(ray_range_m)
+        self.speed_norm_mps = float(speed_norm_mps)
+        self.signal_range_m = float(signal_range_m)
+        self.margin = float(margin)
+        self.decel = float(comfort_decel_mps2)
+        self.reaction_s = float(reaction_s)
+        self.gap_m = float(gap_m)
+        self.corner_speed_mps = float(corner_speed_mps)
+        self.corner_look_m = float(corner_look_m)
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        """Actions 0..8 (steer + 3 * change; change 0 keep, 1 accelerate, 2 brake)."""
+        rows = np.asarray(obs, dtype=np.float64).reshape(-1, self.obs_size)
+        n = self.num_sensors
+        steer = priority_actions(rows[:, :n], self.margin)
+        mid = rows[:, (n - 1) // 2 : n // 2 + 1].min(axis=1) * self.ray_range_m
+        if n >= 3:  # a corner ahead: turn toward the freer of the two rays next to the middle
+            inner_left, inner_right = rows[:, (n - 1) // 2 - 1], rows[:, n // 2 + 1]
+            corner = mid < self.corner_look_m
+            steer = np.where(
+                corner & (inner_left > 1.3 * inner_right), LEFT,
+                np.where(corner & (inner_right > 1.3 * inner_left), RIGHT, steer),
+            )  # fmt: skip
+        v = rows[:, n] * self.speed_norm_mps
+        stop_state, sig_d = rows[:, n + 1], rows[:, n + 2] * self.signal_range_m
+        stopping = v * v / (2.0 * self.decel) + self.gap_m
+        change = np.full(len(rows), 1, dtype=np.int64)  # accelerate
+        turning = steer != STRAIGHT
+        change[turning & (v >= self.corner_speed_mps)] = 0
+        change[turning & (v > self.corner_speed_mps + 1.0)] = 2
+        blocked = ~turning & (mid < stopping + v * self.reaction_s)
+        red = (stop_state >= 1.0) & (sig_d < stopping + v * self.reaction_s)
+        yellow = (stop_state == 0.5) & (sig_d > v * v / (2.0 * self.decel)) & (sig_d < stopping)
+        change[blocked | red | yellow] = 2
+        return steer + 3 * change

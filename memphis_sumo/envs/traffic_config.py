@@ -27,6 +27,32 @@ class TrafficConfig:
     sumo_seed: int = 0  # sumo --seed (driver randomness); reset(seed=s) uses s instead
     spawn_clearance_m: float = 5.0  # a spawn needs this gap to every SUMO vehicle  [m]
     restart_each_episode: bool = False  # fresh SUMO + warm-up on every reset (slow, exact)
+    # -- sharing the road (issue 12); the defaults keep the paper's game in traffic --------
+    # the ego is a SUMO vehicle on the circuit's route (moveToXY keepRoute=3), so SUMO's
+    # junction logic accounts for it and reports its next signal; False: a one-edge route
+    ego_route: bool = False
+    # 'steer': LEFT, RIGHT, STRAIGHT at constant speed; 'steer+speed': 9 actions, action
+    # a = steer + 3 * change with steer a % 3 as in 'steer' and change a // 3 in
+    # (0 keep, 1 accelerate, 2 brake) by the ego vType's accel/decel; speed in [0, min(vType
+    # max speed, lane limit)] (needs ego_route); the yaw rate stays yaw_rate_deg_s, so the
+    # turning radius grows with speed (tighter when slower), shrinking to 0 below 2 m/s
+    action_set: Literal["steer", "steer+speed"] = "steer"
+    observe_speed: bool = False  # append speed / speed_norm_mps to the observation
+    speed_norm_mps: float = 20.0  # [m/s]
+    # append the next signal on the route: its state (0 green/none, 0.5 yellow, 1 red) and
+    # the distance to its stop line / signal_range_m (1 beyond it or none); needs ego_route
+    observe_signal: bool = False
+    signal_range_m: float = 100.0  # [m]
+    end_on_red: bool = False  # a red-light violation terminates the episode
+    # reward: None keeps the track env's (+reward_step per step, reward_crash on collision);
+    # a number pays this per metre of progress along the route (standing still earns 0)
+    reward_progress_per_m: float | None = None
+    reward_collision: float | None = None  # None: the track env's reward_crash
+    reward_red_light: float = -10.0  # per red-light violation (counted with ego_route)
+    timeout_s: float | None = None  # episode time-out in simulated seconds (None: max_steps)
+    # SUMO's own collision check on (--collision.action warn): info['sumo_colliding'] lists
+    # the vehicles it flags (a cross-check of ours; costs a call per step)
+    sumo_collisions: bool = False
 
     def validate(self) -> None:
         if self.gui and self.backend != "traci":
@@ -45,3 +71,27 @@ class TrafficConfig:
             raise ValueError(f"max_steps must be >= 1, got {self.max_steps}")
         if self.duration_s is not None and self.duration_s <= self.warmup_s:
             raise ValueError("duration_s must exceed warmup_s")
+        if self.action_set not in ("steer", "steer+speed"):
+            raise ValueError(
+                f"action_set: expected 'steer' or 'steer+speed', got {self.action_set!r}"
+            )
+        if self.action_set != "steer" and self.speed_actions:
+            raise ValueError("give either speed_actions = true or action_set, not both")
+        needs_route = {
+            "action_set = 'steer+speed'": self.action_set == "steer+speed",
+            "observe_signal": self.observe_signal,
+            "end_on_red": self.end_on_red,
+        }
+        for what, on in needs_route.items():
+            if on and not self.ego_route:
+                raise ValueError(f"{what} needs ego_route = true (the ego on its SUMO route)")
+        for name in ("speed_norm_mps", "signal_range_m"):
+            if getattr(self, name) <= 0:
+                raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
+        if self.timeout_s is not None and self.timeout_s <= 0:
+            raise ValueError(f"timeout_s must be > 0, got {self.timeout_s}")
+
+    @property
+    def signals_required(self) -> bool:
+        """Whether the scenario needs traffic lights on its net."""
+        return self.observe_signal or self.end_on_red

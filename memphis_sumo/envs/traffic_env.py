@@ -12,6 +12,7 @@ rectangles. A SUMO failure ends the episode (truncated, `info['sumo_error']`); t
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import logging
@@ -32,9 +33,11 @@ from memphis_sumo.sim import batch
 from memphis_sumo.sim.kinematics import STEER_SIGN, advance
 from memphis_sumo.sim.rays import EMPTY_OBSTACLES
 from memphis_sumo.sumo.backend import (
+    CONTEXT_VARS,
     VAR_ANGLE,
     VAR_LENGTH,
     VAR_POSITION,
+    VAR_SPEED,
     VAR_WIDTH,
     Backend,
     SumoError,
@@ -47,6 +50,11 @@ EGO_ID = "ego"
 FASTER = 3  # speed-action set only: accelerate by speed_delta_mps, keep the heading
 SLOWER = 4  # speed-action set only: brake by speed_delta_mps, keep the heading
 SPEED_ACTION_NAMES = ("LEFT", "RIGHT", "STRAIGHT", "FASTER", "SLOWER")
+KEEP, ACCELERATE, BRAKE = 0, 1, 2  # speed changes of the 'steer+speed' action set
+STEER_SPEED_ACTIONS = 9  # a = steer + 3 * change
+SIGNAL_STOP = {"r": 1.0, "R": 1.0, "y": 0.5, "Y": 0.5, "u": 0.5}  # the rest: go / no signal
+FULL_TURN_SPEED_MPS = 2.0  # below this speed the yaw rate shrinks with it (speed control)
+ROUTE_LAPS = 2  # laps of the ego's route ahead; one more is added as each lap is done
 _SPAWN_ATTEMPTS = 12  # blocked spawns: wait for traffic a few times, then random poses
 _SPAWN_WAIT_STEPS = 5
 # the kinematics' own step, run as plain Python for the one ego (a numba call from Python
@@ -58,6 +66,11 @@ _STEER = tuple(float(v) for v in STEER_SIGN)
 # Saved warm-up states keep full precision and the RNG, so a run loaded from one continues
 # exactly as every other run loaded from it.
 WARM_SAVE_OPTIONS = ("--save-state.rng", "true", "--save-state.precision", "10")
+
+
+def net_has_signals(net_file: Path) -> bool:
+    """Whether a SUMO net defines any traffic light (a <tlLogic> element)."""
+    return b"<tlLogic" in Path(net_file).read_bytes()
 
 
 def warm_state_file(args: list[str], warm_steps: int) -> Path:
@@ -104,6 +117,9 @@ class MemphisTrafficEnv(MemphisTrackEnv):
         if traffic.max_steps is not None:
             overrides.setdefault("max_steps", traffic.max_steps)
         config = resolve_config(config, overrides)
+        if traffic.timeout_s is not None:  # the time-out is a step limit
+            steps = max(1, math.ceil(traffic.timeout_s / config.dt_s - 1e-9))
+            config = dataclasses.replace(config, max_steps=steps)
         self.net_file = Path(net_file)
         self.routes_file = Path(routes_file) if routes_file else None
         if not self.net_file.is_file():
@@ -116,6 +132,29 @@ class MemphisTrafficEnv(MemphisTrackEnv):
         self.backend = Backend(traffic.backend, gui=traffic.gui)
         if traffic.speed_actions:
             self.action_space = spaces.Discrete(len(SPEED_ACTION_NAMES))
+        self._speed_control = traffic.action_set == "steer+speed"
+        if self._speed_control:
+            self.action_space = spaces.Discrete(STEER_SPEED_ACTIONS)
+        n_obs = config.num_sensors + int(traffic.observe_speed) + 2 * int(traffic.observe_signal)
+        if n_obs != config.num_sensors:
+            self.observation_space = spaces.Box(0.0, 1.0, (n_obs,), dtype=np.float32)
+        if traffic.signals_required and not net_has_signals(self.net_file):
+            raise UserError(
+                f"{self.net_file}: [traffic] observe_signal / end_on_red need traffic lights, "
+                "and this net has none"
+            )
+        self._route_mode = traffic.ego_route
+        self._move = self.backend.move_on_route if traffic.ego_route else self.backend.move
+        self._change = KEEP  # the speed change of the action being stepped
+        self._accel_mps2, self._decel_mps2, self._vtype_max_mps = 2.6, 4.5, 55.0  # SUMO's
+        self._speed_limit_mps: float | None = None  # the lane's, for the ego (route mode)
+        self._edge_s: np.ndarray | None = None  # where each circuit edge starts on it [m]
+        self._signal: tuple | None = None  # next signal: (tls id, link, distance m, state)
+        self._violation = False
+        self.red_light_violations = 0
+        self._ttc_s = math.inf
+        self._sumo_colliding: tuple[str, ...] = ()
+        self._progress_prev = 0.0
         self.speed_mps = config.speed_mps
         w = self.world
         self._base_step_px = float(w.kernel_params[batch.P_STEP_PX])
@@ -151,6 +190,9 @@ class MemphisTrafficEnv(MemphisTrackEnv):
             step_length_s=self.config.dt_s,
             seed=seed,
         )
+        if self.traffic.sumo_collisions:  # SUMO's own collision check, as a cross-check
+            args[args.index("--collision.action") + 1] = "warn"
+            args += ["--collision.check-junctions", "true"]
         warm_steps = int(round(self.traffic.warmup_s / self.config.dt_s))
         if warm_steps > 0:
             state = warm_state_file(args, warm_steps)
@@ -194,6 +236,13 @@ class MemphisTrafficEnv(MemphisTrackEnv):
         self._sumo_error = None
         self.speed_mps = self.config.speed_mps
         self.world.kernel_params[batch.P_STEP_PX] = self._base_step_px
+        self.world.kernel_params[batch.P_YAW_STEP_RAD] = self._yaw_step_rad
+        self._change = KEEP
+        self._signal = None
+        self._violation = False
+        self.red_light_violations = 0
+        self._ttc_s = math.inf
+        self._sumo_colliding = ()
         x, y, h = self.pose_px()
         fx, fy, angle = self._ego_front_m(x, y, h)
         try:
@@ -208,7 +257,9 @@ class MemphisTrafficEnv(MemphisTrackEnv):
             if self._ego_in_sumo and EGO_ID not in self.backend.vehicle_ids():
                 log.warning("the ego left the SUMO simulation between episodes; re-inserting it")
                 self._ego_in_sumo = False
-            if not self._ego_in_sumo:
+            if self._route_mode:  # a fresh route from where the ego spawns, every episode
+                self._add_routed_ego(x, y, fx, fy, angle)
+            elif not self._ego_in_sumo:
                 self.backend.add_ego(
                     EGO_ID,
                     fx,
@@ -223,6 +274,28 @@ class MemphisTrafficEnv(MemphisTrackEnv):
                 self.backend.move(EGO_ID, fx, fy, angle)
         except SumoError as exc:
             self._fail(exc)
+
+    def _add_routed_ego(self, x_px: float, y_px: float, fx: float, fy: float, angle: float):
+        """Insert the ego on the circuit's edges from the one it spawns on, for enough laps."""
+        be, circuit = self.backend, self.track.circuit
+        edges = list(circuit.edges)
+        if self._edge_s is None:
+            starts = np.array(be.lane_starts(edges), dtype=np.float64)
+            self._edge_s = circuit.project(starts[:, 0], starts[:, 1])[0]
+        s_now = float(circuit.project(self._x_min_m + x_px * self._m_per_px,
+                                      self._y_max_m - y_px * self._m_per_px)[0])  # fmt: skip
+        before = np.flatnonzero(self._edge_s <= s_now)
+        k = int(before[np.argmax(self._edge_s[before])] if len(before) else np.argmax(self._edge_s))
+        route = (edges[k:] + edges[:k]) * ROUTE_LAPS  # extended lap by lap while driving
+        c, radius = self.config, self.traffic.context_radius_m
+        limits = be.add_ego_on_route(
+            EGO_ID, route, fx, fy, angle, length_m=c.car_length_m, width_m=c.car_width_m
+        )
+        self._accel_mps2, self._decel_mps2, self._vtype_max_mps = limits
+        be.subscribe_context_vars(EGO_ID, radius, (*CONTEXT_VARS, VAR_SPEED))
+        be.subscribe_ego_state(EGO_ID)
+        self._speed_limit_mps = None
+        self._ego_in_sumo = True
 
     def _fail(self, exc: BaseException) -> None:
         """Record a SUMO failure: the episode ends, the next reset restarts SUMO."""
@@ -260,6 +333,7 @@ class MemphisTrafficEnv(MemphisTrackEnv):
             self._reset_seed = None
             if self._sumo_error is not None:
                 raise SumoError(f"SUMO cannot start this scenario: {first}")
+        self._progress_prev = float(self.world.state[0, batch.PROGRESS])
         return obs, info
 
     def _spawn_blocked(self, info: dict[str, Any]) -> bool:
@@ -281,7 +355,7 @@ class MemphisTrafficEnv(MemphisTrackEnv):
         fx, fy, angle = self._ego_front_m(*self.pose_px())
         try:
             for _ in range(steps):
-                self.backend.move(EGO_ID, fx, fy, angle)
+                self._move(EGO_ID, fx, fy, angle)
                 self.backend.step()
                 departed, arrived, teleports = self.backend.step_counts()
                 self._running += departed - arrived
@@ -291,6 +365,14 @@ class MemphisTrafficEnv(MemphisTrackEnv):
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         a = int(action)
+        if self._speed_control:
+            if not 0 <= a < STEER_SPEED_ACTIONS:
+                raise ValueError(
+                    f"action: expected 0..8 (steer a % 3: LEFT, RIGHT, STRAIGHT; change a // 3: "
+                    f"keep, accelerate, brake), got {a}"
+                )
+            self._change = a // 3
+            return super().step(a % 3)
         if self.traffic.speed_actions and a in (FASTER, SLOWER):
             delta = self.traffic.speed_delta_mps * (1.0 if a == FASTER else -1.0)
             self.speed_mps = min(
@@ -319,20 +401,27 @@ class MemphisTrafficEnv(MemphisTrackEnv):
     def _simulate(self, action: int) -> None:
         """Predict the ego pose, push it to SUMO, step SUMO, read traffic, then the kernel."""
         w = self.world
+        if self._speed_control:
+            self._apply_speed_change()
         if self._sumo_error is None:
             s = w.state[0].tolist()  # Python floats: the pure-Python `advance` below is then
             p = w.kernel_params  # cheaper than a numba dispatch for one car
             nx, ny, nh = _advance(
                 s[batch.X], s[batch.Y], s[batch.H], _STEER[action],
-                float(p[batch.P_STEP_PX]), self._yaw_step_rad,
+                float(p[batch.P_STEP_PX]), float(p[batch.P_YAW_STEP_RAD]),
             )  # fmt: skip
             try:
                 # a vanished ego fails here (or in the step, through its context
                 # subscription) with "Vehicle 'ego' is not known": a SumoError either way
                 be = self.backend
-                be.move(EGO_ID, *self._ego_front_m(nx, ny, nh))
+                self._move(EGO_ID, *self._ego_front_m(nx, ny, nh))
                 be.step()
-                self._read_traffic(be.context(EGO_ID))
+                context = be.context(EGO_ID)
+                self._read_traffic(context)
+                if self._route_mode:
+                    self._read_ego_state(context)
+                if self.traffic.sumo_collisions:
+                    self._sumo_colliding = be.colliding_ids()
                 departed, arrived, teleports = be.step_counts()
                 self._running += departed - arrived
                 self._teleports += teleports
@@ -346,6 +435,110 @@ class MemphisTrafficEnv(MemphisTrackEnv):
         w.step(w.actions, self._obstacles_px)
         if w.state[0, batch.PROGRESS] >= 1.0:
             self.lap_completed = True
+
+    def _apply_speed_change(self) -> None:
+        """The action's speed change within [0, min(vType max, lane limit)]. The step follows
+        the speed; the yaw rate is the config's (so the turning radius grows with speed: slow
+        down for the corners) down to FULL_TURN_SPEED_MPS, then shrinks with the speed (no
+        turning on the spot)."""
+        dt = self.config.dt_s
+        v = self.speed_mps
+        if self._change == ACCELERATE:
+            v += self._accel_mps2 * dt
+        elif self._change == BRAKE:
+            v -= self._decel_mps2 * dt
+        top = self._vtype_max_mps
+        if self._speed_limit_mps is not None and self._speed_limit_mps < top:
+            top = self._speed_limit_mps
+        v = min(max(v, 0.0), top)
+        self.speed_mps = v
+        p = self.world.kernel_params
+        p[batch.P_STEP_PX] = v * dt / self._m_per_px
+        p[batch.P_YAW_STEP_RAD] = self._yaw_step_rad * min(1.0, v / FULL_TURN_SPEED_MPS)
+
+    def _read_ego_state(self, context: dict[str, dict[int, Any]]) -> None:
+        """The routed ego's next signal (a red one passed this step is a violation), its
+        lane's speed limit and the time to collision with the vehicle ahead."""
+        signals, allowed, route_index = self.backend.ego_state(EGO_ID)
+        if allowed is not None and allowed > 0:
+            self._speed_limit_mps = float(allowed)
+        lap = len(self.track.circuit.edges)
+        if route_index >= lap * (ROUTE_LAPS - 1):
+            self.backend.extend_route(EGO_ID, lap)
+        first = signals[0] if signals else None
+        prev = self._signal
+        self._violation = False
+        moved_m = self.speed_mps * self.config.dt_s
+        if prev is not None and (first is None or (first[0], first[1]) != (prev[0], prev[1])):
+            # the previous next signal is gone: its stop line was crossed this step, on the
+            # state it showed when the step began
+            if prev[3] in "rR" and prev[2] <= moved_m + 1.0:
+                self._violation = True
+                self.red_light_violations += 1
+        self._signal = first
+        self._ttc_s = self._time_to_collision(context)
+
+    def _time_to_collision(self, context: dict[str, dict[int, Any]]) -> float:
+        """Seconds until the ego reaches the nearest vehicle ahead in its path at today's
+        speeds (inf when nothing closes in): gap along the heading / closing speed."""
+        s = self.world.state[0]
+        h = float(s[batch.H])
+        ch, sh = math.cos(h), math.sin(h)
+        cx = self._x_min_m + float(s[batch.X]) * self._m_per_px
+        cy = self._y_max_m - float(s[batch.Y]) * self._m_per_px
+        half_l, half_w = 0.5 * self.config.car_length_m, 0.5 * self.config.car_width_m
+        v = self.speed_mps
+        best = math.inf
+        for vid, o in context.items():
+            if vid == EGO_ID:
+                continue
+            fx, fy = o[VAR_POSITION]
+            ho = math.radians(90.0 - o[VAR_ANGLE])
+            hl = 0.5 * o[VAR_LENGTH]
+            dx = fx - hl * math.cos(ho) - cx
+            dy = fy - hl * math.sin(ho) - cy
+            ahead = dx * ch + dy * sh
+            if ahead <= 0.0 or abs(dy * ch - dx * sh) > half_w + 0.5 * o[VAR_WIDTH]:
+                continue
+            closing = v - o.get(VAR_SPEED, 0.0) * math.cos(ho - h)
+            if closing > 1e-6:
+                best = min(best, max(ahead - half_l - hl, 0.0) / closing)
+        return best
+
+    def _observe(self) -> np.ndarray:
+        obs = self.world.obs[0]
+        t = self.traffic
+        if not (t.observe_speed or t.observe_signal):
+            return obs.copy()
+        extra = []
+        if t.observe_speed:
+            extra.append(min(self.speed_mps / t.speed_norm_mps, 1.0))
+        if t.observe_signal:
+            sig = self._signal
+            if sig is not None and sig[2] <= t.signal_range_m:
+                extra += [SIGNAL_STOP.get(sig[3], 0.0), max(sig[2], 0.0) / t.signal_range_m]
+            else:
+                extra += [0.0, 1.0]
+        return np.concatenate([obs, np.asarray(extra, dtype=np.float32)])
+
+    def _reward(self) -> float:
+        """The track env's reward, or progress in metres along the route (reward_progress_per_m)
+        plus the collision penalty; a red-light violation adds reward_red_light."""
+        t = self.traffic
+        crashed = int(self.world.istate[0, batch.CTYPE]) != batch.COLLISION_NONE
+        if t.reward_progress_per_m is None:
+            reward = super()._reward()
+        else:
+            progress = float(self.world.state[0, batch.PROGRESS])
+            length = self.track.circuit.length_m
+            reward = t.reward_progress_per_m * (progress - self._progress_prev) * length
+            self._progress_prev = progress
+            if crashed:
+                penalty = t.reward_collision
+                reward += self.config.reward_crash if penalty is None else penalty
+        if self._violation:
+            reward += t.reward_red_light
+        return reward
 
     def _read_traffic(self, context: dict[str, dict[int, Any]]) -> None:
         """SUMO vehicles (front-bumper position, angle, size) -> (K, 5) pixel rectangles.
@@ -375,7 +568,9 @@ class MemphisTrafficEnv(MemphisTrackEnv):
         self._obstacles_px = np.array(rows, dtype=np.float64) if rows else EMPTY_OBSTACLES
 
     def _terminated(self) -> bool:
-        return self._sumo_error is None and super()._terminated()
+        if self._sumo_error is not None:
+            return False
+        return super()._terminated() or (self.traffic.end_on_red and self._violation)
 
     def _truncated(self) -> bool:
         return self._sumo_error is not None or super()._truncated()
@@ -399,6 +594,13 @@ class MemphisTrafficEnv(MemphisTrackEnv):
             sumo_error_message=self._sumo_error,
             speed_mps=self.speed_mps,
             backend=self.backend.name,
+            red_light_violation=self._violation,
+            red_light_violations=self.red_light_violations,
+            signal_state=self._signal[3] if self._signal is not None else None,
+            signal_distance_m=self._signal[2] if self._signal is not None else math.inf,
+            speed_limit_mps=self._speed_limit_mps,
+            ttc_s=self._ttc_s,
+            sumo_colliding=self._sumo_colliding,
         )
         return info
 
