@@ -50,8 +50,9 @@ class PriorityPolicy:
         self.margin = float(margin)
 
     def act(self, obs: np.ndarray) -> np.ndarray:
-        """Actions, shape `(N,)`, for observations of shape `(N, obs_size)`."""
-        return priority_actions(obs, self.margin)
+        """Actions, shape `(N,)`, for observations of shape `(N, obs_size)`; columns past
+        obs_size (a traffic env's speed and signal) are ignored."""
+        return priority_actions(np.asarray(obs)[..., : self.obs_size], self.margin)
 
 
 class SpeedAwarePriorityPolicy:

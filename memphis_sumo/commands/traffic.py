@@ -31,8 +31,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     who.add_argument("--model", type=Path, help="checkpoint of a trained agent (.pt)")
     who.add_argument(
         "--policy",
-        choices=("priority",),
-        help="a rule-based policy instead of a model: 'priority' (the paper's priority rule)",
+        choices=("priority", "speed-aware"),
+        help="a rule-based policy instead of a model: 'priority' (the paper's priority rule, "
+        "steering only) or 'speed-aware' (the rule braking for a vehicle or a red light "
+        "ahead; needs action_set 'steer+speed', observe_speed and observe_signal)",
     )
     p.add_argument(
         "--backend",
@@ -50,6 +52,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         default=DEFAULT_SEED,
         help=f"episode k is reset with seed SEED + k, which also seeds SUMO (default: {DEFAULT_SEED})",
     )
+    p.add_argument(
+        "--sumo-driver",
+        action="store_true",
+        help="also drive one lap per episode seed with SUMO's own driver model on the "
+        "circuit's route in the same traffic (the anchor: its lap time, speed, collisions)",
+    )
     p.add_argument("--json", type=Path, default=None, help="write the summary to this JSON file")
     p.add_argument(
         "--video",
@@ -60,19 +68,35 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
-def load_agent(model: Path | None, policy: str | None, obs_size: int, n_actions: int):
+def speed_aware_policy(env):
+    """The speed-aware rule for a traffic env whose observation carries speed and signal."""
+    from memphis_sumo.agents.priority import SpeedAwarePriorityPolicy
+    from memphis_sumo.errors import UserError
+
+    t, c = env.traffic, env.config
+    if not (t.action_set == "steer+speed" and t.observe_speed and t.observe_signal):
+        raise UserError(
+            "--policy speed-aware: the scenario's [traffic] needs action_set = 'steer+speed', "
+            "observe_speed = true and observe_signal = true"
+        )
+    return SpeedAwarePriorityPolicy(
+        c.num_sensors, c.max_range_px * env.world.m_per_px, t.speed_norm_mps, t.signal_range_m
+    )
+
+
+def load_agent(model: Path | None, policy: str | None, obs_size: int, n_actions: int, env=None):
     """The acting policy: a checkpoint's greedy policy, checked against the env's sizes, or
-    the priority rule."""
+    a rule (the priority rule steers at the kept speed: actions 0..2 in every action set)."""
     from memphis_sumo.errors import UserError
 
     if model is None:
         from memphis_sumo.agents.priority import PriorityPolicy
 
+        if policy == "speed-aware":
+            return speed_aware_policy(env)
         if policy != "priority":  # pragma: no cover - argparse choices
-            raise UserError(f"--policy: expected 'priority', got {policy!r}")
-        if n_actions != 3:
-            raise UserError("--policy priority steers only: use a scenario without speed_actions")
-        return PriorityPolicy(obs_size)
+            raise UserError(f"--policy: expected 'priority' or 'speed-aware', got {policy!r}")
+        return PriorityPolicy(env.config.num_sensors if env is not None else obs_size)
     from memphis_sumo.agents.checkpoint import load_policy
 
     agent = load_policy(model, obs_size=obs_size)
@@ -126,6 +150,7 @@ def run(args: argparse.Namespace) -> int:
             args.policy,
             int(env.observation_space.shape[0]),
             int(env.action_space.n),
+            env,
         )
         print(
             f"running {args.episodes} episode(s) with {getattr(agent, 'name', 'policy')} "
@@ -135,10 +160,16 @@ def run(args: argparse.Namespace) -> int:
         results, steps_per_s = run_traffic_episodes(
             agent, env, args.episodes, args.seed, video=args.video
         )
+        driver = None
+        if args.sumo_driver:
+            from memphis_sumo.experiments.sumo_driver import run_sumo_driver
+
+            driver = [run_sumo_driver(env, args.seed + k) for k in range(args.episodes)]
     finally:
         env.close()
     summary = summarise_traffic(
         results,
+        driver,
         scenario=str(args.scenario),
         policy=str(args.model) if args.model is not None else args.policy,
         backend=env.traffic.backend,

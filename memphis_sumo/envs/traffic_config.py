@@ -50,7 +50,8 @@ class TrafficConfig:
     reward_collision: float | None = None  # None: the track env's reward_crash
     reward_red_light: float = -10.0  # per red-light violation (counted with ego_route)
     timeout_s: float | None = None  # episode time-out in simulated seconds (None: max_steps)
-    # SUMO's own collision check on (--collision.action warn): info['sumo_colliding'] lists
+    # SUMO's own collision check on (--collision.action warn, mingap-factor 0: touching
+    # bumpers, not the minGap SUMO counts by default): info['sumo_colliding'] lists
     # the vehicles it flags (a cross-check of ours; costs a call per step)
     sumo_collisions: bool = False
 

@@ -177,7 +177,13 @@ class MemphisTrafficEnv(MemphisTrackEnv):
         self.sumo_restarts = 0
 
     # -- SUMO lifecycle ---------------------------------------------------------------------
-    def _start_sumo(self, seed: int) -> None:
+    def start_traffic(self, seed: int, check_collisions: bool = True) -> None:
+        """Start SUMO at the end of the warm-up of `seed` without the ego (for the SUMO-driver
+        baseline, `experiments.sumo_driver`); the next reset restarts SUMO for the ego."""
+        self._start_sumo(seed, check_collisions)
+        self._restart_needed = True
+
+    def _start_sumo(self, seed: int, check_collisions: bool | None = None) -> None:
         """Fresh SUMO run at the end of the warm-up (no ego yet); the ego is inserted next.
 
         The warmed-up traffic comes from a saved SUMO state (see `warm_state_file`), so every
@@ -190,9 +196,11 @@ class MemphisTrafficEnv(MemphisTrackEnv):
             step_length_s=self.config.dt_s,
             seed=seed,
         )
-        if self.traffic.sumo_collisions:  # SUMO's own collision check, as a cross-check
+        if check_collisions is None:
+            check_collisions = self.traffic.sumo_collisions
+        if check_collisions:  # SUMO's own collision check, as a cross-check
             args[args.index("--collision.action") + 1] = "warn"
-            args += ["--collision.check-junctions", "true"]
+            args += ["--collision.check-junctions", "true", "--collision.mingap-factor", "0"]
         warm_steps = int(round(self.traffic.warmup_s / self.config.dt_s))
         if warm_steps > 0:
             state = warm_state_file(args, warm_steps)

@@ -3,8 +3,10 @@ summarise them. `memphis-sumo traffic` and the demo use it; report/traffic_repor
 the summary.
 
 A summary holds `episodes`, `mean_reward`, `mean_progress`, `lap_completion_rate`,
-`collisions_road`, `collisions_vehicle`, `mean_vehicles_nearby`, `max_vehicles_running` and
-per-episode rows.
+`collisions_road`, `collisions_vehicle` (and per km), `red_light_violations`,
+`mean_speed_mps`, `mean_lap_time_s`, `min_ttc_s`, `mean_vehicles_nearby`,
+`max_vehicles_running`, per-episode rows and, when run, the SUMO driver's laps
+(`sumo_driver`, `lap_time_vs_sumo_driver`).
 """
 
 from __future__ import annotations
@@ -41,6 +43,10 @@ class TrafficEpisode:
     max_vehicles_running: int
     teleported: int
     sumo_error: str | None
+    red_light_violations: int = 0
+    mean_speed_mps: float = 0.0
+    lap_time_s: float | None = None  # simulated time to the completed lap
+    min_ttc_s: float | None = None  # minimum time to collision with a vehicle ahead (route mode)
 
 
 class TrafficFigures:
@@ -49,6 +55,8 @@ class TrafficFigures:
     def __init__(self) -> None:
         self.nearby: list[int] = []
         self.running: list[int] = []
+        self.speeds: list[float] = []
+        self.min_ttc = math.inf
         self.info: dict[str, Any] = {}
 
     def __call__(self, env: gym.Env, step: int, info: dict[str, Any]) -> None:
@@ -56,6 +64,8 @@ class TrafficFigures:
         if step > 0:
             self.nearby.append(int(info.get("vehicles_nearby", 0)))
             self.running.append(int(info.get("sumo_running", 0)))
+            self.speeds.append(float(info.get("speed_mps", 0.0)))
+            self.min_ttc = min(self.min_ttc, float(info.get("ttc_s", math.inf)))
 
 
 def run_traffic_episodes(
@@ -112,6 +122,12 @@ def run_traffic_episodes(
                     max_vehicles_running=max(figures.running, default=0),
                     teleported=int(info.get("sumo_teleported", 0)),
                     sumo_error=info.get("sumo_error_message"),
+                    red_light_violations=int(info.get("red_light_violations", 0)),
+                    mean_speed_mps=float(np.mean(figures.speeds)) if figures.speeds else 0.0,
+                    lap_time_s=(
+                        episode.steps * env.unwrapped.config.dt_s if episode.lap_completed else None
+                    ),
+                    min_ttc_s=figures.min_ttc if math.isfinite(figures.min_ttc) else None,
                 )
             )
             bar.update()
@@ -124,9 +140,16 @@ def run_traffic_episodes(
     return results, total_steps / max(elapsed, 1e-9)
 
 
-def summarise_traffic(results: list[TrafficEpisode], **meta: Any) -> dict[str, Any]:
-    """The summary JSON: means over episodes, collision counts, traffic figures, per episode."""
+def summarise_traffic(
+    results: list[TrafficEpisode], sumo_driver: list[Any] | None = None, **meta: Any
+) -> dict[str, Any]:
+    """The summary JSON: means over episodes, collision counts and rates per km, red-light
+    violations, speed, lap time (against SUMO's driver's, `experiments.sumo_driver`, when
+    given), minimum time to collision, traffic figures, per episode."""
     n = len(results)
+    km = sum(r.distance_m for r in results) / 1000.0
+    laps = [r.lap_time_s for r in results if r.lap_time_s is not None]
+    ttcs = [r.min_ttc_s for r in results if r.min_ttc_s is not None]
     rewards = np.array([r.reward for r in results], dtype=np.float64)
     summary: dict[str, Any] = {
         **meta,
@@ -146,6 +169,30 @@ def summarise_traffic(results: list[TrafficEpisode], **meta: Any) -> dict[str, A
         ),
         "max_vehicles_running": max((r.max_vehicles_running for r in results), default=0),
         "sumo_errors": sum(r.sumo_error is not None for r in results),
+        "distance_km": km,
+        "collisions_vehicle_per_km": (
+            sum(r.collision == "vehicle" for r in results) / km if km > 0 else math.nan
+        ),
+        "collisions_road_per_km": (
+            sum(r.collision == "road" for r in results) / km if km > 0 else math.nan
+        ),
+        "red_light_violations": sum(r.red_light_violations for r in results),
+        "mean_speed_mps": float(np.mean([r.mean_speed_mps for r in results])) if n else 0.0,
+        "mean_lap_time_s": float(np.mean(laps)) if laps else None,
+        "min_ttc_s": min(ttcs) if ttcs else None,
         "per_episode": [asdict(r) for r in results],
     }
+    if sumo_driver:
+        driver_laps = [d.lap_time_s for d in sumo_driver if d.lap_time_s is not None]
+        driver_lap = float(np.mean(driver_laps)) if driver_laps else None
+        summary["sumo_driver"] = {
+            "laps": len(sumo_driver),
+            "lap_completion_rate": float(np.mean([d.lap_completed for d in sumo_driver])),
+            "mean_lap_time_s": driver_lap,
+            "mean_speed_mps": float(np.mean([d.mean_speed_mps for d in sumo_driver])),
+            "collisions": sum(d.collisions for d in sumo_driver),
+            "per_lap": [asdict(d) for d in sumo_driver],
+        }
+        lap = summary["mean_lap_time_s"]
+        summary["lap_time_vs_sumo_driver"] = lap / driver_lap if lap and driver_lap else None
     return summary

@@ -37,7 +37,34 @@ def traffic_table(summary: dict[str, Any]) -> str:
             else ""
         )
     )
+    lines.append(driving_line(summary))
     return "\n".join(lines)
+
+
+def _num(value: Any, fmt: str) -> str:
+    return "-" if value is None else format(value, fmt)
+
+
+def driving_line(summary: dict[str, Any]) -> str:
+    """How it drove: collisions per km, red-light violations, speed, lap time against the
+    SUMO driver's, minimum time to collision."""
+    line = (
+        f"driving: {summary['distance_km']:.2f} km, "
+        f"{_num(summary['collisions_vehicle_per_km'], '.2f')} vehicle and "
+        f"{_num(summary['collisions_road_per_km'], '.2f')} road collisions per km, "
+        f"{summary['red_light_violations']} red-light violations, mean speed "
+        f"{summary['mean_speed_mps']:.1f} m/s, lap time {_num(summary['mean_lap_time_s'], '.1f')} s"
+        f", min time-to-collision {_num(summary['min_ttc_s'], '.1f')} s"
+    )
+    driver = summary.get("sumo_driver")
+    if driver:
+        line += (
+            f"\nSUMO driver on the same route and traffic: {driver['laps']} laps, lap time "
+            f"{_num(driver['mean_lap_time_s'], '.1f')} s, mean speed "
+            f"{driver['mean_speed_mps']:.1f} m/s, {driver['collisions']} collisions; "
+            f"lap time ratio {_num(summary.get('lap_time_vs_sumo_driver'), '.2f')}"
+        )
+    return line
 
 
 def traffic_markdown(summary: dict[str, Any]) -> str:

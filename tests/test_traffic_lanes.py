@@ -1,0 +1,169 @@
+"""Sharing the road (issue 12) with real SUMO: the routed ego, speed control, signals and
+violations, the progress reward, SUMO's own collision check, the SUMO-driver baseline."""
+
+from __future__ import annotations
+
+import dataclasses
+import subprocess
+import sys
+
+import pytest
+
+from memphis_sumo import paths
+from memphis_sumo.envs.actions import STRAIGHT
+from memphis_sumo.envs.traffic_config import TrafficConfig
+from memphis_sumo.envs.traffic_env import BRAKE, EGO_ID, KEEP, MemphisTrafficEnv
+from memphis_sumo.errors import UserError
+from memphis_sumo.scenario import load_scenario, make_env
+
+LANES = paths.SCENARIOS_DIR / "light_traffic_lanes.toml"
+
+
+@pytest.fixture(scope="module")
+def scenario():
+    s = load_scenario(LANES)
+    return dataclasses.replace(s, traffic=dataclasses.replace(s.traffic, warmup_s=60.0))
+
+
+def _env(scenario, **changes):
+    s = dataclasses.replace(scenario, traffic=dataclasses.replace(scenario.traffic, **changes))
+    return make_env(s)
+
+
+def test_routed_ego_sees_its_signals_and_controls_its_speed(scenario):
+    env = _env(scenario)
+    try:
+        assert env.action_space.n == 9 and env.observation_space.shape == (10,)
+        obs, info = env.reset(seed=0)
+        api = env.backend._api
+        route = api.vehicle.getRoute(EGO_ID)
+        edges = env.track.circuit.edges
+        assert len(route) == 2 * len(edges) and set(route) == set(edges)  # not a one-edge route
+        assert api.vehicle.getNextTLS(EGO_ID) and info["signal_state"] is not None
+        assert obs[8] in (0.0, 0.5, 1.0) and 0.0 <= obs[9] <= 1.0
+        v0 = info["speed_mps"]
+        decel = api.vehicletype.getDecel(f"{EGO_ID}_type")
+        _, reward, *_, info = env.step(STRAIGHT + 3 * BRAKE)
+        assert info["speed_mps"] == pytest.approx(max(v0 - decel * 0.2, 0.0))
+        for _ in range(12):
+            obs, reward, terminated, truncated, info = env.step(STRAIGHT + 3 * BRAKE)
+        assert info["speed_mps"] == 0.0 and not terminated
+        assert reward == 0.0  # standing still earns nothing
+        assert obs[7] == 0.0  # observed speed
+        progress = info["progress"]
+        obs, reward, *_, info = env.step(STRAIGHT + 3 * KEEP)
+        assert info["progress"] == progress and reward == 0.0
+        assert api.vehicle.getRoadID(EGO_ID) in route or api.vehicle.getRoadID(EGO_ID)[0] == ":"
+        for _ in range(60):  # accelerate: capped by the lane's limit
+            *_, terminated, truncated, info = env.step(STRAIGHT + 3 * 1)
+            if terminated:
+                break
+            assert info["speed_mps"] <= info["speed_limit_mps"] + 1e-9
+    finally:
+        env.close()
+
+
+def test_crossing_a_red_stop_line_is_a_violation(scenario):
+    env = _env(scenario, end_on_red=True)
+    try:
+        circuit = env.track.circuit
+        for seed in range(1, 6):  # a spawn blocked by a queue at the light moves elsewhere
+            _, info = env.reset(seed=seed)
+            s_now = float(circuit.project(info["x_m"], info["y_m"])[0])
+            pose = circuit.pose_at(s_now + info["signal_distance_m"] - 12.0)
+            _, info = env.reset(options={"pose_m": pose})
+            api = env.backend._api
+            tls, _link, dist, _state = api.vehicle.getNextTLS(EGO_ID)[0]
+            if dist < 20.0:
+                break
+        else:
+            pytest.skip("every spawn before a light was blocked")
+        n = len(api.trafficlight.getRedYellowGreenState(tls))
+        api.trafficlight.setRedYellowGreenState(tls, "r" * n)
+        for _ in range(30):
+            _, reward, terminated, truncated, info = env.step(STRAIGHT + 3 * KEEP)
+            if terminated or truncated:
+                break
+        assert info["red_light_violation"] and info["red_light_violations"] == 1
+        assert terminated and info["collision_type"] is None  # end_on_red ended it
+        assert reward < 0  # the penalty outweighs the metres driven this step
+    finally:
+        env.close()
+
+
+def test_our_collision_matches_sumos_on_a_staged_crash(scenario):
+    """Drive the routed ego into the vehicle ahead on its lane: our rectangle test and SUMO's
+    own collision check (--collision.action warn) flag the same vehicle within a step."""
+    env = _env(scenario, sumo_collisions=True)
+    try:
+        env.reset(seed=2)
+        api = env.backend._api
+        circuit = env.track.circuit
+        edges = set(circuit.edges)
+        for vid in api.vehicle.getIDList():  # a vehicle on the circuit: spawn 15 m behind it
+            if vid != EGO_ID and api.vehicle.getRoadID(vid) in edges:
+                x, y = api.vehicle.getPosition(vid)
+                s_m = float(circuit.project(x, y)[0])
+                _, info = env.reset(options={"pose_m": circuit.pose_at(s_m - 20.0)})
+                leader = api.vehicle.getLeader(EGO_ID, 60.0)
+                if leader and leader[0] == vid and info["collision_type"] is None:
+                    break
+        else:
+            pytest.skip("no vehicle on the circuit to stage the crash with")
+        ours = sumo = None
+        for k in range(200):
+            *_, terminated, truncated, info = env.step(STRAIGHT + 3 * 1)
+            if sumo is None and EGO_ID in info["sumo_colliding"]:
+                sumo = k
+            if info["collision_type"] is not None:
+                ours = k
+                break
+        assert info["collision_type"] == "vehicle", info["collision_type"]
+        assert sumo is not None and abs(sumo - ours) <= 1
+    finally:
+        env.close()
+
+
+def test_sumo_driver_laps_the_route_without_collisions(scenario):
+    from memphis_sumo.experiments.sumo_driver import run_sumo_driver
+
+    env = _env(scenario)
+    try:
+        lap = run_sumo_driver(env, seed=3)
+        assert lap.lap_completed and lap.collisions == 0
+        length = env.track.circuit.length_m
+        assert lap.distance_m == pytest.approx(length, rel=0.05)
+        assert 2.0 < lap.mean_speed_mps < 20.0
+        assert lap.lap_time_s == pytest.approx(lap.distance_m / lap.mean_speed_mps, rel=0.15)
+        env.reset(seed=3)  # the env restarts SUMO for the ego afterwards
+    finally:
+        env.close()
+
+
+def test_signals_required_on_a_net_without_any(tmp_path):
+    from memphis_sumo.envs.track_env import TrackEnvConfig
+    from memphis_sumo.sumo.locate import binary
+    from memphis_sumo.track import RasteriseConfig
+
+    net = tmp_path / "grid.net.xml"
+    subprocess.run(
+        [str(binary("netgenerate")), "--grid", "--grid.number", "3", "-o", str(net)],
+        check=True, capture_output=True,
+    )  # fmt: skip
+    track = RasteriseConfig(net=net, circuit="sq", edges=("A0B0", "B0B1", "B1A1", "A1A0"))
+    traffic = TrafficConfig(ego_route=True, observe_signal=True)
+    with pytest.raises(UserError, match="need traffic lights"):
+        MemphisTrafficEnv(net, None, traffic, config=TrackEnvConfig(track=track))
+
+
+def test_unknown_action_set_is_one_line(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text(LANES.read_text().replace('"steer+speed"', '"fly"'))
+    r = subprocess.run(
+        [sys.executable, "-m", "memphis_sumo.cli", "traffic", "--scenario", str(bad),
+         "--policy", "priority"],
+        capture_output=True, text=True,
+    )  # fmt: skip
+    assert r.returncode == 2
+    lines = [line for line in r.stderr.strip().splitlines() if "pyarrow" not in line]
+    assert len(lines) == 1 and "action_set" in lines[0] and "fly" in lines[0], r.stderr
