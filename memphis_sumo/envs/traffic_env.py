@@ -533,10 +533,10 @@ class MemphisTrafficEnv(MemphisTrackEnv):
         """The track env's reward, or progress in metres along the route (reward_progress_per_m)
         plus the collision penalty; a red-light violation adds reward_red_light."""
         t = self.traffic
-        crashed = int(self.world.istate[0, batch.CTYPE]) != batch.COLLISION_NONE
         if t.reward_progress_per_m is None:
             reward = super()._reward()
         else:
+            crashed = int(self.world.istate[0, batch.CTYPE]) != batch.COLLISION_NONE
             progress = float(self.world.state[0, batch.PROGRESS])
             length = self.track.circuit.length_m
             reward = t.reward_progress_per_m * (progress - self._progress_prev) * length
