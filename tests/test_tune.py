@@ -272,7 +272,9 @@ def test_compare_on_ray_gives_the_sequential_runs_results(tmp_path):
     said: dict[str, list[str]] = {"local": [], "ray": []}
     for engine in ("local", "ray"):
         out = tmp_path / engine
-        run_compare(config, out, progress_bar=False, print_status=said[engine].append, engine=engine)
+        run_compare(
+            config, out, progress_bar=False, print_status=said[engine].append, engine=engine
+        )
     assert any("engine ray: 2 runs as trials" in m for m in said["ray"])
 
     def per_run(engine: str) -> list[dict]:

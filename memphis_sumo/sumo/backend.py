@@ -325,6 +325,122 @@ class Backend:
         with self._guard("vehicle.getIDList"):
             return list(self._api.vehicle.getIDList())
 
+    # --- the ego on its route, signals, SUMO's own drivers (issue 12) -------------------
+
+    def add_ego_on_route(
+        self,
+        ego_id: str,
+        edges: Sequence[str],
+        x_m: float,
+        y_m: float,
+        angle_deg: float,
+        *,
+        length_m: float,
+        width_m: float,
+        color: tuple[int, int, int, int] = (255, 40, 40, 255),
+        base_type: str = "DEFAULT_VEHTYPE",
+    ) -> tuple[float, float, float]:
+        """Insert the ego on a route of `edges` (replacing an ego already in) at a pose.
+
+        Unlike `add_ego`'s one-edge route, SUMO's junction logic then sees where the ego
+        goes (SUMO issue #6140) and `getNextTLS` reports its signals. SUMO never drives it
+        (speed and lane-change modes 0, speed factor 1); `move_on_route` moves it. Returns
+        its vType's (accel, decel, max speed) in m/s^2 and m/s.
+        """
+        api = self._api
+        type_id = f"{ego_id}_type"
+        route_id = f"{ego_id}_route_{next(_labels)}"
+        with self._guard(f"inserting {ego_id} on its route"):
+            if type_id not in api.vehicletype.getIDList():
+                api.vehicletype.copy(base_type, type_id)
+                api.vehicletype.setLength(type_id, length_m)
+                api.vehicletype.setWidth(type_id, width_m)
+                api.vehicletype.setColor(type_id, color)
+                api.vehicletype.setVehicleClass(type_id, "passenger")
+            if ego_id in api.vehicle.getIDList():
+                api.vehicle.remove(ego_id)
+            api.route.add(route_id, list(edges))
+            api.vehicle.add(ego_id, route_id, typeID=type_id, depart="now")
+            api.vehicle.setSpeedMode(ego_id, 0)
+            api.vehicle.setLaneChangeMode(ego_id, 0)
+            api.vehicle.setSpeedFactor(ego_id, 1.0)
+            api.vehicle.moveToXY(ego_id, "", -1, x_m, y_m, angle_deg, 3)
+            vt = api.vehicletype
+            return (vt.getAccel(type_id), vt.getDecel(type_id), vt.getMaxSpeed(type_id))
+
+    def move_on_route(self, vehicle_id: str, x_m: float, y_m: float, angle_deg: float) -> None:
+        """`move` that keeps the vehicle's route (moveToXY keepRoute=3: mapped onto its route,
+        exact position), so a routed ego stays on it."""
+        with self._guard(f"moveToXY {vehicle_id}"):
+            self._api.vehicle.moveToXY(vehicle_id, "", -1, x_m, y_m, angle_deg, 3)
+
+    def subscribe_ego_state(self, vehicle_id: str) -> None:
+        """Subscribe to the vehicle's allowed speed and route index (read by `ego_state`)."""
+        with self._guard(f"subscribe {vehicle_id}"):
+            self._api.vehicle.subscribe(vehicle_id, [VAR_ALLOWED_SPEED, VAR_ROUTE_INDEX])
+
+    def ego_state(self, vehicle_id: str) -> tuple[tuple, float | None, int]:
+        """(next signals [(tls id, link index, distance m, state char)], allowed speed m/s or
+        None, route index) after the last step. The signals are one call: libsumo returns
+        subscribed next-TLS data as an opaque wrapper."""
+        with self._guard(f"ego state of {vehicle_id}"):
+            r = self._api.vehicle.getSubscriptionResults(vehicle_id) or {}
+            signals = tuple(self._api.vehicle.getNextTLS(vehicle_id))
+        return signals, r.get(VAR_ALLOWED_SPEED), int(r.get(VAR_ROUTE_INDEX, 0))
+
+    def extend_route(self, vehicle_id: str, lap_edges: int) -> None:
+        """Append the first `lap_edges` edges of the route again (one more lap of a looping
+        route) and drop the edges already driven, keeping getNextTLS's look-ahead short."""
+        with self._guard(f"extending the route of {vehicle_id}"):
+            v = self._api.vehicle
+            route = list(v.getRoute(vehicle_id))
+            index = v.getRouteIndex(vehicle_id)
+            v.setRoute(vehicle_id, route[index:] + route[:lap_edges])
+
+    def subscribe_context_vars(
+        self, vehicle_id: str, radius_m: float, variables: Sequence[int]
+    ) -> None:
+        """`subscribe_context` with a chosen variable list (e.g. CONTEXT_VARS + VAR_SPEED)."""
+        with self._guard(f"subscribeContext {vehicle_id}"):
+            self._api.vehicle.subscribeContext(
+                vehicle_id, CMD_GET_VEHICLE_VARIABLE, float(radius_m), list(variables)
+            )
+
+    def lane_starts(self, edges: Sequence[str]) -> list[tuple[float, float]]:
+        """The first shape point (m) of each edge's lane 0."""
+        with self._guard("lane.getShape"):
+            return [tuple(self._api.lane.getShape(f"{e}_0")[0]) for e in edges]
+
+    def add_driver(self, vehicle_id: str, edges: Sequence[str], type_id: str) -> None:
+        """A vehicle SUMO's own driver model drives along `edges`, departing now from the
+        start of the first edge (the SUMO-driver baseline)."""
+        api = self._api
+        with self._guard(f"inserting {vehicle_id}"):
+            route_id = f"{vehicle_id}_route_{next(_labels)}"
+            api.route.add(route_id, list(edges))
+            api.vehicle.add(vehicle_id, route_id, typeID=type_id, depart="now", departPos="0",
+                            departSpeed="max", departLane="best")  # fmt: skip
+            api.vehicle.subscribe(vehicle_id, [VAR_ROUTE_INDEX, VAR_SPEED, VAR_DISTANCE])
+
+    def driver_state(self, vehicle_id: str) -> tuple[int, float, float] | None:
+        """(route index, speed m/s, distance driven m) of an `add_driver` vehicle after the
+        last step; None when it is not (or no longer) on the road."""
+        with self._guard(f"getSubscriptionResults {vehicle_id}"):
+            r = self._api.vehicle.getSubscriptionResults(vehicle_id)
+        if not r or VAR_ROUTE_INDEX not in r:
+            return None
+        return int(r[VAR_ROUTE_INDEX]), float(r[VAR_SPEED]), float(r[VAR_DISTANCE])
+
+    def colliding_ids(self) -> tuple[str, ...]:
+        """Vehicles SUMO's own collision check flagged in the last step (needs
+        --collision.action other than none)."""
+        with self._guard("getCollidingVehiclesIDList"):
+            return tuple(self._api.simulation.getCollidingVehiclesIDList())
+
+    def traffic_light_count(self) -> int:
+        with self._guard("trafficlight.getIDCount"):
+            return int(self._api.trafficlight.getIDCount())
+
 
 class _Guard:
     """The context manager behind `Backend._guard` (a plain class: it wraps every step, and a
@@ -375,144 +491,6 @@ def _prctl() -> Any:
         return ctypes.CDLL(None, use_errno=True).prctl
     except (OSError, AttributeError):  # pragma: no cover
         return None
-
-    # --- the ego on its route, signals, SUMO's own drivers (issue 12) -------------------
-
-    def add_ego_on_route(
-        self,
-        ego_id: str,
-        edges: Sequence[str],
-        x_m: float,
-        y_m: float,
-        angle_deg: float,
-        *,
-        length_m: float,
-        width_m: float,
-        color: tuple[int, int, int, int] = (255, 40, 40, 255),
-        base_type: str = "DEFAULT_VEHTYPE",
-    ) -> tuple[float, float, float]:
-        """Insert the ego on a route of `edges` (replacing an ego already in) at a pose.
-
-        Unlike `add_ego`'s one-edge route, SUMO's junction logic then sees where the ego
-        goes (SUMO issue #6140) and `getNextTLS` reports its signals. SUMO never drives it
-        (speed and lane-change modes 0, speed factor 1); `move_on_route` moves it. Returns
-        its vType's (accel, decel, max speed) in m/s^2 and m/s.
-        """
-        api = self._api
-        type_id = f"{ego_id}_type"
-        route_id = f"{ego_id}_route_{next(_labels)}"
-        try:
-            if type_id not in api.vehicletype.getIDList():
-                api.vehicletype.copy(base_type, type_id)
-                api.vehicletype.setLength(type_id, length_m)
-                api.vehicletype.setWidth(type_id, width_m)
-                api.vehicletype.setColor(type_id, color)
-                api.vehicletype.setVehicleClass(type_id, "passenger")
-            if ego_id in api.vehicle.getIDList():
-                api.vehicle.remove(ego_id)
-            api.route.add(route_id, list(edges))
-            api.vehicle.add(ego_id, route_id, typeID=type_id, depart="now")
-            api.vehicle.setSpeedMode(ego_id, 0)
-            api.vehicle.setLaneChangeMode(ego_id, 0)
-            api.vehicle.setSpeedFactor(ego_id, 1.0)
-            api.vehicle.moveToXY(ego_id, "", -1, x_m, y_m, angle_deg, 3)
-            vt = api.vehicletype
-            return (vt.getAccel(type_id), vt.getDecel(type_id), vt.getMaxSpeed(type_id))
-        except self._errors as exc:
-            raise self._fail(f"inserting {ego_id} on its route", exc) from None
-
-    def move_on_route(self, vehicle_id: str, x_m: float, y_m: float, angle_deg: float) -> None:
-        """`move` that keeps the vehicle's route (moveToXY keepRoute=3: mapped onto its route,
-        exact position), so a routed ego stays on it."""
-        try:
-            self._api.vehicle.moveToXY(vehicle_id, "", -1, x_m, y_m, angle_deg, 3)
-        except self._errors as exc:
-            raise self._fail(f"moveToXY {vehicle_id}", exc) from None
-
-    def subscribe_ego_state(self, vehicle_id: str) -> None:
-        """Subscribe to the vehicle's allowed speed and route index (read by `ego_state`)."""
-        try:
-            self._api.vehicle.subscribe(vehicle_id, [VAR_ALLOWED_SPEED, VAR_ROUTE_INDEX])
-        except self._errors as exc:
-            raise self._fail(f"subscribe {vehicle_id}", exc) from None
-
-    def ego_state(self, vehicle_id: str) -> tuple[tuple, float | None, int]:
-        """(next signals [(tls id, link index, distance m, state char)], allowed speed m/s or
-        None, route index) after the last step. The signals are one call: libsumo returns
-        subscribed next-TLS data as an opaque wrapper."""
-        try:
-            r = self._api.vehicle.getSubscriptionResults(vehicle_id) or {}
-            signals = tuple(self._api.vehicle.getNextTLS(vehicle_id))
-        except self._errors as exc:
-            raise self._fail(f"ego state of {vehicle_id}", exc) from None
-        return signals, r.get(VAR_ALLOWED_SPEED), int(r.get(VAR_ROUTE_INDEX, 0))
-
-    def extend_route(self, vehicle_id: str, lap_edges: int) -> None:
-        """Append the first `lap_edges` edges of the route again (one more lap of a looping
-        route) and drop the edges already driven, keeping getNextTLS's look-ahead short."""
-        try:
-            v = self._api.vehicle
-            route = list(v.getRoute(vehicle_id))
-            index = v.getRouteIndex(vehicle_id)
-            v.setRoute(vehicle_id, route[index:] + route[:lap_edges])
-        except self._errors as exc:
-            raise self._fail(f"extending the route of {vehicle_id}", exc) from None
-
-    def subscribe_context_vars(
-        self, vehicle_id: str, radius_m: float, variables: Sequence[int]
-    ) -> None:
-        """`subscribe_context` with a chosen variable list (e.g. CONTEXT_VARS + VAR_SPEED)."""
-        try:
-            self._api.vehicle.subscribeContext(
-                vehicle_id, CMD_GET_VEHICLE_VARIABLE, float(radius_m), list(variables)
-            )
-        except self._errors as exc:
-            raise self._fail(f"subscribeContext {vehicle_id}", exc) from None
-
-    def lane_starts(self, edges: Sequence[str]) -> list[tuple[float, float]]:
-        """The first shape point (m) of each edge's lane 0."""
-        try:
-            return [tuple(self._api.lane.getShape(f"{e}_0")[0]) for e in edges]
-        except self._errors as exc:
-            raise self._fail("lane.getShape", exc) from None
-
-    def add_driver(self, vehicle_id: str, edges: Sequence[str], type_id: str) -> None:
-        """A vehicle SUMO's own driver model drives along `edges`, departing now from the
-        start of the first edge (the SUMO-driver baseline)."""
-        api = self._api
-        try:
-            route_id = f"{vehicle_id}_route_{next(_labels)}"
-            api.route.add(route_id, list(edges))
-            api.vehicle.add(vehicle_id, route_id, typeID=type_id, depart="now", departPos="0",
-                            departSpeed="max", departLane="best")  # fmt: skip
-            api.vehicle.subscribe(vehicle_id, [VAR_ROUTE_INDEX, VAR_SPEED, VAR_DISTANCE])
-        except self._errors as exc:
-            raise self._fail(f"inserting {vehicle_id}", exc) from None
-
-    def driver_state(self, vehicle_id: str) -> tuple[int, float, float] | None:
-        """(route index, speed m/s, distance driven m) of an `add_driver` vehicle after the
-        last step; None when it is not (or no longer) on the road."""
-        try:
-            r = self._api.vehicle.getSubscriptionResults(vehicle_id)
-        except self._errors as exc:
-            raise self._fail(f"getSubscriptionResults {vehicle_id}", exc) from None
-        if not r or VAR_ROUTE_INDEX not in r:
-            return None
-        return int(r[VAR_ROUTE_INDEX]), float(r[VAR_SPEED]), float(r[VAR_DISTANCE])
-
-    def colliding_ids(self) -> tuple[str, ...]:
-        """Vehicles SUMO's own collision check flagged in the last step (needs
-        --collision.action other than none)."""
-        try:
-            return tuple(self._api.simulation.getCollidingVehiclesIDList())
-        except self._errors as exc:
-            raise self._fail("getCollidingVehiclesIDList", exc) from None
-
-    def traffic_light_count(self) -> int:
-        try:
-            return int(self._api.trafficlight.getIDCount())
-        except self._errors as exc:
-            raise self._fail("trafficlight.getIDCount", exc) from None
 
 
 def live_sumo_pids(marker: str) -> list[int]:
