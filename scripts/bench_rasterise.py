@@ -29,7 +29,7 @@ def one(case: str, out: Path) -> dict:
 
     t0 = time.perf_counter()
     from memphis_sumo.sumo.build import ensure_network
-    from memphis_sumo.track.build import RasteriseConfig, load_track, rasterise
+    from memphis_sumo.track.build import RasteriseConfig, load_track_dir, rasterise
 
     net = ensure_network().net_file
     t_import = time.perf_counter() - t0
@@ -41,7 +41,7 @@ def one(case: str, out: Path) -> dict:
     t_rasterise = time.perf_counter() - t1
     _, traced_peak = tracemalloc.get_traced_memory()
     tracemalloc.stop()
-    track = load_track(out)
+    track = load_track_dir(out)
     t2 = time.perf_counter()
     rasterise(config, force=True)  # warm: numba kernels and fonts already loaded
     t_warm = time.perf_counter() - t2

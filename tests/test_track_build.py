@@ -1,4 +1,4 @@
-"""The rasterise stage and command: outputs, caching, load_track, bad input (exit 2)."""
+"""The rasterise stage and command: outputs, caching, load_track_dir, bad input (exit 2)."""
 
 from __future__ import annotations
 
@@ -14,7 +14,7 @@ from memphis_sumo.sumo.locate import sumo_home
 from memphis_sumo.track.build import (
     RasteriseConfig,
     ensure_track,
-    load_track,
+    load_track_dir,
     rasterise,
 )
 from memphis_sumo.track.preview import APPROXIMATE_CAPTION
@@ -53,7 +53,7 @@ def test_any_build_of_the_embedded_map_is_labelled_approximate(tmp_path):
         BuildConfig(out=tmp_path / "net", vehicles_per_hour=100.0), progress=False
     )
     out = tmp_path / "track"
-    track = load_track(rasterise(RasteriseConfig(net=build.net_file, m_per_px=1.0, out=out)))
+    track = load_track_dir(rasterise(RasteriseConfig(net=build.net_file, m_per_px=1.0, out=out)))
     assert track.approximate
 
 
@@ -61,7 +61,7 @@ def test_network_mode_on_shipped_net_cached(tmp_path):
     out = tmp_path / "a10kw"
     config = RasteriseConfig(net=A10KW, circuit=None, mode="network", m_per_px=1.0, out=out)
     assert rasterise(config) == out
-    track = load_track(out)
+    track = load_track_dir(out)
     assert track.circuit is None and not track.approximate and track.mode == "network"
     assert 0.005 < track.mask.mean() < 0.3
     stamp = (out / "mask.png").stat().st_mtime_ns
@@ -71,7 +71,7 @@ def test_network_mode_on_shipped_net_cached(tmp_path):
     assert (out / "mask.png").stat().st_mtime_ns != stamp
     # a different resolution is a different key
     rasterise(RasteriseConfig(net=A10KW, circuit=None, mode="network", m_per_px=2.0, out=out))
-    assert load_track(out).transform.m_per_px == 2.0
+    assert load_track_dir(out).transform.m_per_px == 2.0
 
 
 def test_circuit_mode_on_shipped_net(tmp_path):
@@ -93,7 +93,7 @@ def test_circuit_mode_on_shipped_net(tmp_path):
     via = tuple(tuple(e.lanes[0].shape_m[:2].mean(axis=0)) for e in (start, goal))
     out = tmp_path / "t"
     config = RasteriseConfig(net=A10KW, circuit="a10kw_loop", via_xy=via, m_per_px=0.5, out=out)
-    track = load_track(rasterise(config))
+    track = load_track_dir(rasterise(config))
     assert track.circuit.edges[0] in (start.id, goal.id) or start.id in track.circuit.edges
     assert goal.id in track.circuit.edges and track.circuit.length_m > 200
     s = np.arange(0, track.circuit.length_m, 1.0)
@@ -145,16 +145,16 @@ def test_cli_bad_input(capsys, tmp_path, uofm_network, argv, message):
 
 def test_load_track_bad_files(tmp_path):
     with pytest.raises(UserError, match="track.json: not found"):
-        load_track(tmp_path)
+        load_track_dir(tmp_path)
     out = tmp_path / "t"
     rasterise(RasteriseConfig(net=A10KW, circuit=None, mode="network", m_per_px=2.0, out=out))
     (out / "track.json").write_text("{not json")
     with pytest.raises(UserError, match="not a valid track file"):
-        load_track(out)
+        load_track_dir(out)
     rasterise(
         RasteriseConfig(net=A10KW, circuit=None, mode="network", m_per_px=2.0, out=out),
         force=True,
     )
     (out / "mask.png").write_bytes(b"garbage")
     with pytest.raises(UserError, match="mask.png: not a readable PNG"):
-        load_track(out)
+        load_track_dir(out)

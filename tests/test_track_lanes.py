@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from memphis_sumo.sumo.locate import binary
-from memphis_sumo.track import RasteriseConfig, load_track, rasterise
+from memphis_sumo.track import RasteriseConfig, load_track_dir, rasterise
 from memphis_sumo.track.netdata import read_net
 from memphis_sumo.track.raster import reverse_edges
 
@@ -29,7 +29,7 @@ def _drivable(track, points: np.ndarray) -> np.ndarray:
 
 
 def _check_own_side(net_file, track_dir):
-    track = load_track(track_dir)
+    track = load_track_dir(track_dir)
     net = read_net(net_file)
     edges = track.circuit.edges
     reverse = reverse_edges(net)
@@ -56,7 +56,7 @@ def test_lanes_mode_excludes_the_opposite_direction(uofm_network, tmp_path):
     config = RasteriseConfig(net=uofm_network.net_file, mode="lanes", out=tmp_path / "lanes")
     track, net = _check_own_side(uofm_network.net_file, rasterise(config))
     assert track.mode == "lanes"
-    corridor = load_track(rasterise(RasteriseConfig(net=uofm_network.net_file)))
+    corridor = load_track_dir(rasterise(RasteriseConfig(net=uofm_network.net_file)))
     # the paper's both-directions corridor stays the default and is much wider
     assert corridor.mode == "circuit" and corridor.mask.sum() > 1.5 * track.mask.sum()
 

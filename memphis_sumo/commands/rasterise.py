@@ -126,7 +126,7 @@ def _pairs(text: str, option: str) -> tuple[tuple[float, float], ...]:
 def run(args: argparse.Namespace) -> int:
     from memphis_sumo.checks import check_number
     from memphis_sumo.outputs import check_output_dir
-    from memphis_sumo.track.build import RasteriseConfig, load_track, rasterise
+    from memphis_sumo.track.build import RasteriseConfig, load_track_dir, rasterise
 
     check_number(
         args.resolution, "--resolution", above=0, maximum=MAX_M_PER_PX, what="metres per pixel"
@@ -154,7 +154,7 @@ def run(args: argparse.Namespace) -> int:
     )
     started = time.perf_counter()
     out = rasterise(config, force=args.force, progress=True)
-    track = load_track(out)
+    track = load_track_dir(out)
     seconds = time.perf_counter() - started
     t = track.transform
     print(f"track: {out}")

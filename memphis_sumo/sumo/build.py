@@ -329,7 +329,7 @@ def write_sumocfg(path: Path, config: BuildConfig, net_name: str, routes_name: s
     path.write_text(text)
 
 
-def cache_key(config: BuildConfig, input_sha256: str, sumo_version: str) -> str:
+def network_cache_key(config: BuildConfig, input_sha256: str, sumo_version: str) -> str:
     """Digest of everything that determines the outputs (not the output location)."""
     options = {
         k: (str(v) if isinstance(v, Path) else v)
@@ -408,7 +408,7 @@ def build_network(
     osm = Path(config.osm)
     summary = inspect_osm(osm)
     input_sha = file_sha256(osm)
-    key = cache_key(config, input_sha, sumo_version)
+    key = network_cache_key(config, input_sha, sumo_version)
     out = Path(config.out)
     if out.exists() and not out.is_dir():
         raise UserError(f"{out}: output path exists and is not a directory")

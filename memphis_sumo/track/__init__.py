@@ -1,7 +1,7 @@
 """Net -> drivable mask raster, geo-transform (SUMO metres <-> pixels), circuits.
 
 The stage's public API, re-exported here: `RasteriseConfig`, `rasterise`, `Track`,
-`load_track` (alias `load_track_dir`), `ensure_track`, `GeoTransform`, `Circuit`.
+`load_track_dir`, `ensure_track`, `GeoTransform`, `Circuit`.
 """
 
 from __future__ import annotations
@@ -10,13 +10,11 @@ from memphis_sumo.track.build import (
     RasteriseConfig,
     Track,
     ensure_track,
-    load_track,
+    load_track_dir,
     rasterise,
 )
 from memphis_sumo.track.circuit import Circuit
 from memphis_sumo.track.geo import GeoReference, GeoTransform
-
-load_track_dir = load_track
 
 __all__ = [
     "Circuit",
@@ -25,7 +23,6 @@ __all__ = [
     "RasteriseConfig",
     "Track",
     "ensure_track",
-    "load_track",
     "load_track_dir",
     "rasterise",
 ]

@@ -202,7 +202,9 @@ def default_out(config: RasteriseConfig, net_file: Path) -> Path:
     return net_file.parent / "tracks" / f"{stem}-{config.mode}-{config.m_per_px:g}m"
 
 
-def cache_key(net_sha256: str, definition: dict[str, Any] | None, config: RasteriseConfig) -> str:
+def track_cache_key(
+    net_sha256: str, definition: dict[str, Any] | None, config: RasteriseConfig
+) -> str:
     payload = {
         "format": TRACK_FORMAT,
         "net_sha256": net_sha256,
@@ -255,7 +257,7 @@ def rasterise(
         bar.update()
         out = default_out(config, net_file)
         check_output_dir(out, OUTPUT_KIND, inputs=[net_file, config.circuits_file])
-        key = cache_key(net.sha256, definition, config)
+        key = track_cache_key(net.sha256, definition, config)
         if not force and _cached(out, key):
             log.debug("track %s is up to date", out)
             return out
@@ -328,7 +330,7 @@ def _track_document(config, net, net_file, circuit, transform, name, approximate
     return doc
 
 
-def load_track(directory: Path) -> Track:
+def load_track_dir(directory: Path) -> Track:
     """Load a track directory written by `rasterise`; missing or bad files are a UserError."""
     from PIL import Image, UnidentifiedImageError
 
@@ -370,4 +372,4 @@ def load_track(directory: Path) -> Track:
 def ensure_track(config: RasteriseConfig | None = None) -> Track:
     """The track for `config` (default: embedded map, campus_loop, circuit mode, 0.5 m/px),
     building the network and rasterising only if missing or stale."""
-    return load_track(rasterise(config or RasteriseConfig()))
+    return load_track_dir(rasterise(config or RasteriseConfig()))
