@@ -90,3 +90,19 @@ def test_every_api_error_is_one_sumo_error_naming_the_call(net: Path) -> None:
 def test_unused_backend_calls_are_gone() -> None:
     for name in ("teleports_started", "pending_count", "set_speed"):
         assert not hasattr(Backend, name)
+
+
+@pytest.mark.parametrize("name", ["libsumo", "traci"])
+def test_routes_naming_a_missing_edge_are_one_line_naming_the_file(net: Path, tmp_path, name):
+    routes = tmp_path / "bad.rou.xml"
+    routes.write_text('<routes><vehicle id="v" depart="0"><route edges="nope"/></vehicle></routes>')
+    be = Backend(name)
+    try:
+        with pytest.raises(SumoError) as info:
+            be.start(sumo_args(str(net), str(routes), step_length_s=1.0, seed=1))
+    finally:
+        be.close()
+    message = str(info.value)
+    assert "\n" not in message
+    assert str(routes) in message and "'nope'" in message and "not known" in message, message
+    assert not be.is_running

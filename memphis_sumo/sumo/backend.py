@@ -20,6 +20,7 @@ import os
 import signal
 import subprocess
 import sys
+import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, Literal
@@ -99,6 +100,7 @@ class Backend:
         self._api: Any = None  # libsumo module or traci Connection
         self._errors: tuple[type[BaseException], ...] = ()
         self._process: subprocess.Popen | None = None
+        self._stderr: Any = None  # traci: the temp file sumo's stderr goes to
         self.label: str | None = None
 
     # --- lifecycle -----------------------------------------------------------------------
@@ -114,7 +116,6 @@ class Backend:
 
     def start(self, args: Sequence[str]) -> None:
         """Start SUMO with `args` (e.g. ['-n', net, '-r', routes, ...]); closes a running one."""
-        global _libsumo_owner
         self.close()
         binary = str(locate.binary("sumo-gui" if self.gui else "sumo"))
         cmd = [binary, *map(str, args)]
@@ -131,13 +132,22 @@ class Backend:
                 "this env uses traci instead (same results, slower)"
             )
             self.name = "traci"
+        try:
+            self._start(cmd)
+        except SumoError as exc:  # one line naming the input files SUMO refused
+            self.close()
+            raise SumoError(f"sumo failed to start on {_input_files(args)}: {exc}") from None
+        log.debug("started %s (%s): %s", self.name, self.label or "in-process", " ".join(cmd))
+
+    def _start(self, cmd: list[str]) -> None:
+        global _libsumo_owner
         if self.name == "libsumo":
             libsumo = _import_libsumo()
             self._errors = (libsumo.TraCIException, libsumo.FatalTraCIError)
             try:
                 libsumo.start(cmd)
             except self._errors as exc:
-                raise SumoError(f"sumo failed to start: {exc}") from None
+                raise SumoError(_one_line(str(exc))) from None
             _libsumo_owner = self
             self._api = libsumo
         else:
@@ -149,14 +159,15 @@ class Backend:
             # the per-step counts then arrive with each step's answer: no round trips
             with self._guard("simulation.subscribe"):
                 self._api.simulation.subscribe(list(STEP_COUNT_VARS))
-        log.debug("started %s (%s): %s", self.name, self.label or "in-process", " ".join(cmd))
 
     def _start_traci(self, traci: Any, cmd: list[str]) -> Any:
         """Launch sumo on a free port and connect, polling every 50 ms (traci.start waits a
         whole second before its first retry, which dominated every restart)."""
         for _attempt in range(3):  # a port taken between choosing and binding: try another
             port = traci.getFreeSocketPort()
-            process = spawn_sumo([*cmd, "--remote-port", str(port)])
+            self._close_stderr()
+            self._stderr = tempfile.TemporaryFile()  # sumo's errors, for our one-line message
+            process = spawn_sumo([*cmd, "--remote-port", str(port)], stderr=self._stderr)
             try:
                 # traci prints " Retrying in ... seconds" while sumo boots: keep stdout clean
                 with contextlib.redirect_stdout(io.StringIO()):
@@ -172,8 +183,7 @@ class Backend:
                 _forget_traci_label(self.label or "")
                 if exited:
                     raise SumoError(
-                        f"sumo failed to start (exit code {process.returncode}; its error "
-                        "is printed above)"
+                        f"sumo exited with code {process.returncode}: {self._sumo_error_line()}"
                     ) from None
                 error = exc
         raise SumoError(f"sumo failed to start: {error}")
@@ -183,6 +193,7 @@ class Backend:
         global _libsumo_owner
         api, self._api = self._api, None
         if api is None:
+            self._close_stderr()
             return
         try:
             api.close()
@@ -197,6 +208,25 @@ class Backend:
                 self._process.kill()
             self._process.wait()
             self._process = None
+        self._close_stderr()
+
+    def _close_stderr(self) -> None:
+        if self._stderr is not None:
+            self._stderr.close()
+            self._stderr = None
+
+    def _sumo_error_line(self) -> str:
+        """The first 'Error:' line (with its continuation) sumo wrote, or its last line."""
+        if self._stderr is None:
+            return "no error output"
+        self._stderr.seek(0)
+        lines = self._stderr.read(1 << 16).decode(errors="replace").splitlines()
+        for i, line in enumerate(lines):
+            if line.startswith("Error"):
+                more = [ln for ln in lines[i + 1 : i + 3] if ln.startswith(" ")]
+                return _one_line(" ".join([line, *more]))
+        tail = [ln for ln in lines if ln.strip()]
+        return _one_line(tail[-1]) if tail else "no error output"
 
     def __del__(self) -> None:  # pragma: no cover - best effort on garbage collection
         try:
@@ -212,9 +242,17 @@ class Backend:
         return _Guard(self, what, subject)
 
     def _fail(self, what: str, exc: BaseException) -> SumoError:
+        if self._process is not None and self._errors and not isinstance(exc, self._errors[0]):
+            # a lost connection (not a refused call): sumo is exiting; let it finish, so the
+            # message carries its own error line
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                self._process.wait(timeout=1.0)
         if self._process is not None and self._process.poll() is not None:
-            return SumoError(f"sumo exited with code {self._process.returncode} ({what}: {exc})")
-        return SumoError(f"{what}: {exc}")
+            return SumoError(
+                f"sumo exited with code {self._process.returncode} ({what}: "
+                f"{self._sumo_error_line()})"
+            )
+        return SumoError(_one_line(f"{what}: {exc}"))
 
     def step(self) -> None:
         """Advance SUMO by one step."""
@@ -461,11 +499,29 @@ class _Guard:
         return False
 
 
-def spawn_sumo(argv: Sequence[str]) -> subprocess.Popen:
+def _one_line(text: str) -> str:
+    return " ".join(str(text).split())
+
+
+def _input_files(args: Sequence[str]) -> str:
+    """'net X, routes Y' from a SUMO command line, for start errors."""
+    args = [str(a) for a in args]
+    named = []
+    for flag, what in (("-n", "net"), ("-r", "routes"), ("--load-state", "state")):
+        if flag in args[:-1]:
+            named.append(f"{what} {args[args.index(flag) + 1]}")
+    return ", ".join(named) or "its command line"
+
+
+def spawn_sumo(argv: Sequence[str], stderr: Any = None) -> subprocess.Popen:
     """Start a sumo process that dies with this one (Linux: PR_SET_PDEATHSIG). A traci sumo
     waits for its client forever: without this, killing the client while sumo starts left a
     sumo listening on its port for good."""
-    kwargs: dict[str, Any] = {"stdout": subprocess.DEVNULL, "stdin": subprocess.DEVNULL}
+    kwargs: dict[str, Any] = {
+        "stdout": subprocess.DEVNULL,
+        "stdin": subprocess.DEVNULL,
+        "stderr": stderr,
+    }
     prctl = _prctl()
     if prctl is not None:
         parent = os.getpid()
