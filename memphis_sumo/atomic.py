@@ -55,7 +55,9 @@ def check_replaceable(target: Path, kind: str, option: str = "--out") -> None:
         )
     if not target.exists() and not target.is_symlink():
         return
-    if not target.is_dir() or target.is_symlink():
+    if target.is_symlink():
+        raise UserError(f"{option} {target}: is a symbolic link; give the directory it points to")
+    if not target.is_dir():
         raise UserError(f"{option} {target}: exists and is not a directory; choose another path")
     if not any(target.iterdir()) or owned_by_us(target, kind):
         return

@@ -260,3 +260,11 @@ def test_json_outputs_are_strict(tmp_path: Path) -> None:
     text = path.read_text()
     assert "NaN" not in text and "Infinity" not in text
     assert json.loads(text) == {"a": None, "b": [None, 1.5], "c": {"d": None}}
+
+
+def test_a_link_is_never_replaced(tmp_path: Path, mine: Path) -> None:
+    link = tmp_path / "link"
+    link.symlink_to(mine)
+    with pytest.raises(UserError, match="symbolic link"), atomic_directory(link):
+        pass
+    assert link.is_symlink() and (mine / "thesis.tex").read_text() == "keep"

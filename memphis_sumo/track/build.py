@@ -256,11 +256,11 @@ def rasterise(
         net = read_net(net_file)
         bar.update()
         out = default_out(config, net_file)
-        check_output_dir(out, OUTPUT_KIND, inputs=[net_file, config.circuits_file])
         key = track_cache_key(net.sha256, definition, config)
-        if not force and _cached(out, key):
+        if not force and _cached(out, key):  # reading a cached track needs no write access
             log.debug("track %s is up to date", out)
             return out
+        check_output_dir(out, OUTPUT_KIND, inputs=[net_file, config.circuits_file])
 
         circuit = make_circuit(net, definition) if definition is not None else None
         bar.update()
