@@ -27,6 +27,7 @@ LEGACY_FILES: dict[str, tuple[str, ...]] = {
     "network build": ("build.json",),
     "track": ("manifest.json", "track.json"),
     "report": ("report.md",),
+    "training run": ("config.json", "episodes.csv"),
 }
 _LEFTOVER = re.compile(r"^\.(?P<name>.+)\.(?:tmp|old)-(?P<pid>\d+)(?:-.*)?$")
 
@@ -65,6 +66,23 @@ def check_replaceable(target: Path, kind: str, option: str = "--out") -> None:
         f"{option} {target}: not empty and not a {kind} written by memphis-sumo (no "
         f"{OWNER_MARKER} of that kind), so it is never replaced; choose a new or empty directory"
     )
+
+
+def claim_directory(directory: Path, kind: str, option: str = "--out") -> None:
+    """Make `directory` ours to write into (a run writes files into it as it goes, nothing is
+    replaced as a whole): missing, empty, or already our `kind`; it then carries the marker."""
+    directory = Path(directory)
+    if directory.is_symlink() or (directory.exists() and not directory.is_dir()):
+        raise UserError(f"{option} {directory}: exists and is not a directory; choose another path")
+    if directory.is_dir() and any(directory.iterdir()) and not owned_by_us(directory, kind):
+        raise UserError(
+            f"{option} {directory}: holds files memphis-sumo did not write (no {OWNER_MARKER} of "
+            f"a {kind}), which the run would overwrite; choose a new or empty directory"
+        )
+    directory.mkdir(parents=True, exist_ok=True)
+    marker = directory / OWNER_MARKER
+    if not marker.is_file():
+        marker.write_text(json.dumps({"tool": "memphis-sumo", "kind": kind}) + "\n")
 
 
 def remove_leftovers(parent: Path, name: str) -> list[Path]:

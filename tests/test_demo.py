@@ -39,7 +39,7 @@ def test_tiny_demo_writes_the_report(tmp_path, capsys):
 @pytest.mark.parametrize(
     ("argv", "expected"),
     [
-        (["--train-minutes", "0"], "--train-minutes: expected a positive number"),
+        (["--train-minutes", "0"], "--train-minutes 0: expected a finite number > 0"),
         (["--eval-episodes", "0"], "--eval-episodes"),
         (["--traffic-scenario", "nope.toml"], "nope.toml: file not found"),
     ],

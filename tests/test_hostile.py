@@ -220,6 +220,19 @@ CASES: dict[str, tuple[list[str], tuple[str, ...]]] = {
     ),
     "compare/out-file": (["compare", "--out", "{tmp}/file.txt"], ("--out", "not a directory")),
     "compare/seeds": (["compare", "--out", "{tmp}/c", "--seeds", "0"], ("--seeds",)),
+    "demo/train-minutes-inf": (
+        ["demo", "--out", "{tmp}/d", "--train-minutes", "inf"],
+        ("--train-minutes inf", "finite"),
+    ),
+    "demo/seed-negative": (["demo", "--out", "{tmp}/d", "--seed", "-1"], ("--seed -1",)),
+    "compare/minutes-nan": (
+        ["compare", "--out", "{tmp}/c", "--minutes-per-run", "nan"],
+        ("--minutes-per-run nan", "finite"),
+    ),
+    "compare/minutes-inf": (
+        ["compare", "--out", "{tmp}/c", "--minutes-per-run", "inf"],
+        ("--minutes-per-run inf", "finite"),
+    ),
 }
 for _name, (_table, _key, _value) in SCENARIO_FIELD.items():
     CASES[f"traffic/scenario-{_name}"] = (

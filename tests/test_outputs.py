@@ -268,3 +268,15 @@ def test_a_link_is_never_replaced(tmp_path: Path, mine: Path) -> None:
     with pytest.raises(UserError, match="symbolic link"), atomic_directory(link):
         pass
     assert link.is_symlink() and (mine / "thesis.tex").read_text() == "keep"
+
+
+def test_train_never_writes_into_a_directory_of_other_files(tmp_path, capsys):
+    from memphis_sumo.cli import main
+
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "config.json").write_text("my own config")
+    code = main(["train", "--algo", "priority", "--episodes", "1", "--out", str(mine)])
+    err = capsys.readouterr().err
+    assert code == 2 and "did not write" in err and err.count("\n") == 1
+    assert (mine / "config.json").read_text() == "my own config"

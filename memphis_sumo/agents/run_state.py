@@ -17,9 +17,12 @@ import numpy as np
 
 from memphis_sumo.agents.algorithms import AgentConfig
 from memphis_sumo.agents.checkpoint import config_from_payload, load_checkpoint, save_checkpoint
-from memphis_sumo.atomic import atomic_write_bytes
+from memphis_sumo.atomic import atomic_write_bytes, claim_directory
 from memphis_sumo.config import to_dict
 from memphis_sumo.errors import UserError
+
+
+RUN_KIND = "training run"  # the owner-marker kind of a run directory
 
 
 @dataclass
@@ -73,9 +76,11 @@ def load_resume_state(out_dir: Path, agent: AgentConfig) -> dict[str, Any]:
 
 
 def refuse_existing_run(out_dir: Path) -> None:
-    """A run directory holds one run: a second one must resume it or go elsewhere."""
+    """A run directory holds one run: a second one must resume it or go elsewhere; and a
+    directory of someone else's files is never written into."""
     if (out_dir / "last.pt").exists():
         raise UserError(f"{out_dir}: already holds a run (last.pt); use --resume or another --out")
+    claim_directory(out_dir, RUN_KIND)
 
 
 def write_config_record(out_dir: Path, config: Any) -> None:

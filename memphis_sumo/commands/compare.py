@@ -102,10 +102,9 @@ def run(args: argparse.Namespace) -> int:
             raise UserError(
                 f"--{name.replace('_', '-')}: expected an integer >= 1, got {getattr(args, name)}"
             )
-    if args.minutes_per_run <= 0:
-        raise UserError(
-            f"--minutes-per-run: expected a positive number, got {args.minutes_per_run}"
-        )
+    from memphis_sumo.checks import check_number
+
+    check_number(args.minutes_per_run, "--minutes-per-run", above=0, maximum=7 * 24 * 60)
     torch.set_num_threads(1)
     config = CompareConfig(
         seeds=args.seeds,

@@ -59,12 +59,13 @@ def run(args: argparse.Namespace) -> int:
     from memphis_sumo.outputs import check_output_dir
 
     check_output_dir(args.out, "report")  # never replace a directory demo did not write
+    from memphis_sumo.checks import check_number, check_seed
     from memphis_sumo.errors import UserError
     from memphis_sumo.experiments.demo import DemoConfig, run_demo
     from memphis_sumo.scenario import load_scenario
 
-    if not args.train_minutes > 0:
-        raise UserError(f"--train-minutes: expected a positive number, got {args.train_minutes}")
+    check_number(args.train_minutes, "--train-minutes", above=0, maximum=7 * 24 * 60)
+    check_seed(args.seed)
     for name in ("eval_episodes", "traffic_episodes"):
         if getattr(args, name) < 1:
             raise UserError(f"--{name.replace('_', '-')}: expected an integer >= 1")
