@@ -103,3 +103,35 @@ def test_bad_config_inside_checkpoint(tmp_path):
     torch.save(payload, path)
     with pytest.raises(UserError, match="agent_config.gamma: expected a number"):
         load_policy(path)
+
+
+@pytest.mark.parametrize(
+    "key, value, message",
+    [
+        ("obs_size", -3, "obs_size -3: expected an integer in"),
+        ("n_actions", 3.5, "n_actions 3.5: expected an integer in"),
+        ("agent_config", [1, 2], "agent_config: expected a table, got list"),
+    ],
+)
+def test_nonsense_entries_are_one_line_errors(tmp_path, key, value, message):
+    path, _, _ = _save(tmp_path)
+    payload = torch.load(path, weights_only=True)
+    payload[key] = value
+    torch.save(payload, path)
+    with pytest.raises(UserError, match=message):
+        load_policy(path)
+
+
+def test_resume_with_another_sensor_count_is_a_one_line_error(tmp_path, capsys):
+    from memphis_sumo.cli import main
+
+    out = tmp_path / "run"
+    assert main(["train", "--algo", "dqn", "--episodes", "2", "--eval-episodes", "0",
+                 "--max-episode-steps", "20", "--out", str(out), "--no-progress"]) == 0  # fmt: skip
+    scenario = tmp_path / "nine.toml"
+    scenario.write_text('[network]\n[track]\ncircuit = "campus_loop"\n[env]\nnum_sensors = 9\n')
+    code = main(["train", "--algo", "dqn", "--episodes", "4", "--resume", "--out", str(out),
+                 "--scenario", str(scenario), "--no-progress"])  # fmt: skip
+    err = capsys.readouterr().err
+    assert code == 2 and "observes 7 values" in err and "these envs 9" in err
+    assert err.count("\n") == 1

@@ -64,6 +64,13 @@ def load_checkpoint(path: Path) -> dict[str, Any]:
     for key in ("algo", "obs_size", "n_actions", "agent_config", "q_network"):
         if key not in payload:
             raise UserError(f"{path}: checkpoint lacks the '{key}' entry")
+    for key in ("obs_size", "n_actions"):
+        value = payload[key]
+        if not isinstance(value, int) or isinstance(value, bool) or not 1 <= value <= 4096:
+            raise UserError(f"{path}: checkpoint {key} {value!r}: expected an integer in [1, 4096]")
+    if not isinstance(payload["agent_config"], dict):
+        kind = type(payload["agent_config"]).__name__
+        raise UserError(f"{path}: checkpoint agent_config: expected a table, got {kind}")
     return payload
 
 

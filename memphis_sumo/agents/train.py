@@ -127,6 +127,7 @@ def train(
         return log_rule_policy(run, progress_bar)
     learner = Learner(cfg, run.obs_size, run.n_actions, config.seed)
     if run.saved is not None:
+        run.check_saved_fits(learner)
         learner.load_state_dict(run.saved["q_network"], run.saved["training"])
     run.open_log()
     policy = GreedyPolicy(learner.q_net, cfg)
@@ -247,6 +248,17 @@ class _Session:
         self.tracker = EpisodeTracker(config.num_envs)
         self.done = self.budget.episodes_done(self.counters)
         self._next_eval_step = self._eval_step_after(self.counters.global_step)
+
+    def check_saved_fits(self, learner: Learner) -> None:
+        """A resumed run's saved network must fit these envs (e.g. the same sensor count)."""
+        saved = (int(self.saved["obs_size"]), int(self.saved["n_actions"]))
+        now = (learner.q_net.obs_size, learner.q_net.n_actions)
+        if saved != now:
+            raise UserError(
+                f"{self.out_dir / 'last.pt'}: the saved run observes {saved[0]} values and has "
+                f"{saved[1]} actions, these envs {now[0]} and {now[1]}; resume with the run's own "
+                "scenario, or train into another --out"
+            )
 
     def open_log(self) -> None:
         """config.json, episodes.csv (rewritten from the saved history) and TensorBoard."""
