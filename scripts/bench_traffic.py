@@ -150,9 +150,9 @@ def main() -> None:
     import torch
 
     torch.set_num_threads(1)
-    from memphis_sumo.envs.traffic_env import warm_state_file
     from memphis_sumo.scenario import load_scenario, make_env
     from memphis_sumo.sumo.backend import sumo_args
+    from memphis_sumo.sumo.warm_states import warm_state_file
 
     scenario = load_scenario(args.scenario)
     print(f"scenario {scenario.name}: {scenario.description}")

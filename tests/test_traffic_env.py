@@ -341,8 +341,8 @@ def test_sumo_that_cannot_start_is_a_clear_error(scenario, tmp_path, backend):
 
 
 def test_warm_up_runs_once_per_seed_and_replays_exactly(env):
-    from memphis_sumo.envs.traffic_env import warm_state_file
     from memphis_sumo.sumo.backend import sumo_args
+    from memphis_sumo.sumo.warm_states import warm_state_file
 
     seed = 4242
     args = sumo_args(str(env.net_file), str(env.routes_file), step_length_s=env.config.dt_s,

@@ -21,7 +21,6 @@ from memphis_sumo.atomic import atomic_write_bytes, claim_directory
 from memphis_sumo.config import to_dict
 from memphis_sumo.errors import UserError
 
-
 RUN_KIND = "training run"  # the owner-marker kind of a run directory
 
 

@@ -13,12 +13,8 @@ rectangles. A SUMO failure ends the episode (truncated, `info['sumo_error']`); t
 from __future__ import annotations
 
 import dataclasses
-import hashlib
-import json
 import logging
 import math
-import os
-import tempfile
 from pathlib import Path
 from typing import Any
 
@@ -43,6 +39,7 @@ from memphis_sumo.sumo.backend import (
     SumoError,
     sumo_args,
 )
+from memphis_sumo.sumo.warm_states import start_warmed_up
 
 log = logging.getLogger(__name__)
 
@@ -63,36 +60,9 @@ _advance = advance.py_func
 _STEER = tuple(float(v) for v in STEER_SIGN)
 
 
-# Saved warm-up states keep full precision and the RNG, so a run loaded from one continues
-# exactly as every other run loaded from it.
-WARM_SAVE_OPTIONS = ("--save-state.rng", "true", "--save-state.precision", "10")
-
-
 def net_has_signals(net_file: Path) -> bool:
     """Whether a SUMO net defines any traffic light (a <tlLogic> element)."""
     return b"<tlLogic" in Path(net_file).read_bytes()
-
-
-def warm_state_file(args: list[str], warm_steps: int) -> Path:
-    """Where the SUMO state after `warm_steps` steps of the run `args` is cached.
-
-    The key covers the SUMO version, the command line (net, routes, step length, seed) and
-    the size and modification time of the net and routes files, so a rebuilt network never
-    reuses a stale state. The cache lives in the system temp directory.
-    """
-    from memphis_sumo.sumo.locate import sumo_version
-
-    stats = []
-    for flag in ("-n", "-r"):
-        if flag in args:
-            f = Path(args[args.index(flag) + 1])
-            st = f.stat()
-            stats.append([str(f.resolve()), st.st_size, st.st_mtime_ns])
-    payload = json.dumps([sumo_version(), list(args), warm_steps, stats, WARM_SAVE_OPTIONS])
-    key = hashlib.sha256(payload.encode()).hexdigest()[:24]
-    directory = Path(tempfile.gettempdir()) / "memphis_sumo-warm-states"
-    directory.mkdir(parents=True, exist_ok=True)
-    return directory / f"warm-{key}.xml.gz"
 
 
 class MemphisTrafficEnv(MemphisTrackEnv):
@@ -186,7 +156,7 @@ class MemphisTrafficEnv(MemphisTrackEnv):
     def _start_sumo(self, seed: int, check_collisions: bool | None = None) -> None:
         """Fresh SUMO run at the end of the warm-up (no ego yet); the ego is inserted next.
 
-        The warmed-up traffic comes from a saved SUMO state (see `warm_state_file`), so every
+        The warmed-up traffic comes from a saved SUMO state (`sumo.warm_states`), so every
         run with this seed starts from the very same state, on either backend, and the
         warm-up is simulated once per seed rather than once per episode.
         """
@@ -202,21 +172,7 @@ class MemphisTrafficEnv(MemphisTrackEnv):
             args[args.index("--collision.action") + 1] = "warn"
             args += ["--collision.check-junctions", "true", "--collision.mingap-factor", "0"]
         warm_steps = int(round(self.traffic.warmup_s / self.config.dt_s))
-        if warm_steps > 0:
-            state = warm_state_file(args, warm_steps)
-            if not state.is_file():
-                log.info(
-                    "SUMO (%s): warming up traffic for %d steps", self.backend.name, warm_steps
-                )
-                self.backend.start([*args, *WARM_SAVE_OPTIONS])
-                for _ in range(warm_steps):
-                    self.backend.step()
-                tmp = state.with_name(f".{state.name}.{os.getpid()}.tmp.xml.gz")
-                self.backend.save_state(str(tmp))
-                self.backend.close()
-                os.replace(tmp, state)
-            args = [*args, "--load-state", str(state)]
-        self.backend.start(args)
+        start_warmed_up(self.backend, args, warm_steps)
         self.sumo_restarts += 1
         self._ego_in_sumo = False
         self._teleports = 0
