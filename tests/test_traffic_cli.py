@@ -188,3 +188,20 @@ def test_sumo_that_cannot_start_is_one_line_exit_1(quick_light, capsys, monkeypa
     assert rc == 1
     assert err[-1].startswith("memphis-sumo traffic: error: SUMO cannot start this scenario")
     assert "Traceback" not in "\n".join(err)
+
+
+def test_routes_naming_missing_edges_are_one_line(tmp_path, capsys, uofm_network):
+    from memphis_sumo.cli import main
+
+    routes = tmp_path / "broken.rou.xml"
+    routes.write_text('<routes><vehicle id="x" depart="0"><route edges="nope"/></vehicle></routes>')
+    scenario = tmp_path / "broken.toml"
+    scenario.write_text(
+        f'[network]\nnet_file = "{uofm_network.net_file}"\nroutes_file = "{routes}"\n'
+        '[track]\ncircuit = "campus_loop"\n[traffic]\nwarmup_s = 0.0\n'
+    )
+    code = main(["traffic", "--scenario", str(scenario), "--policy", "priority", "--episodes", "1"])
+    lines = capsys.readouterr().err.strip().splitlines()
+    err = [line for line in lines if "%|" not in line]  # the progress bar is not an error
+    assert code == 1 and len(err) == 1, err
+    assert "SUMO cannot start this scenario" in err[0] and "broken.rou.xml" in err[0]

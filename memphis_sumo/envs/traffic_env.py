@@ -237,7 +237,8 @@ class MemphisTrafficEnv(MemphisTrackEnv):
             else:
                 self.backend.move(EGO_ID, fx, fy, angle)
         except SumoError as exc:
-            self._fail(exc)
+            # quiet: `reset` retries once, then raises this error as its one line
+            self._fail(exc, level=logging.DEBUG)
 
     def _add_routed_ego(self, x_px: float, y_px: float, fx: float, fy: float, angle: float):
         """Insert the ego on the circuit's edges from the one it spawns on, for enough laps."""
@@ -261,12 +262,12 @@ class MemphisTrafficEnv(MemphisTrackEnv):
         self._speed_limit_mps = None
         self._ego_in_sumo = True
 
-    def _fail(self, exc: BaseException) -> None:
+    def _fail(self, exc: BaseException, level: int = logging.ERROR) -> None:
         """Record a SUMO failure: the episode ends, the next reset restarts SUMO."""
         self._sumo_error = str(exc)
         self._restart_needed = True
         self._ego_in_sumo = False
-        log.error("SUMO error, ending the episode (next reset restarts SUMO): %s", exc)
+        log.log(level, "SUMO error, ending the episode (next reset restarts SUMO): %s", exc)
         try:
             self.backend.close()
         except Exception:  # pragma: no cover - close already swallows and kills
