@@ -179,3 +179,31 @@ def test_train_priority_logs_the_rule_without_learning(tmp_path):
     assert result.history and all(np.isnan(r["loss"]) for r in result.history)
     assert isinstance(load_policy(tmp_path / "rule" / "best.pt"), PriorityPolicy)
     assert load_checkpoint(tmp_path / "rule" / "last.pt")["q_network"] is None
+
+
+def test_a_time_budget_counts_the_final_evaluation(tmp_path):
+    """Past its time budget, a run's final evaluation skips the confirmation episodes (they
+    made a 0.3-minute traffic run take a minute)."""
+    import time
+
+    import gymnasium as gym
+
+    class SlowEnv(gym.Wrapper):
+        def step(self, action):
+            time.sleep(0.002)
+            return self.env.step(action)
+
+    make_env, make_vec = env_factories(None, random_spawn=True, max_steps=100)
+    config = TrainConfig(
+        agent=make_config("dqn"),
+        episodes=10**6,
+        max_minutes=0.03,
+        eval_every_steps=10**9,  # only the final evaluation
+        eval_episodes=1,
+        confirm_episodes=40,  # ~40 x 100 slow steps: > 8 s if they ran
+    )
+    started = time.perf_counter()
+    result = train(config, tmp_path / "run", make_env, make_vec, progress_bar=False,
+                   make_eval_env=lambda: SlowEnv(make_env()))  # fmt: skip
+    assert time.perf_counter() - started < config.max_minutes * 60 + 6.0
+    assert (tmp_path / "run" / "best.pt").is_file() and result.elapsed_s < 8.0
