@@ -253,9 +253,10 @@ class MemphisTrafficEnv(MemphisTrackEnv):
         k = int(before[np.argmax(self._edge_s[before])] if len(before) else np.argmax(self._edge_s))
         route = (edges[k:] + edges[:k]) * ROUTE_LAPS  # extended lap by lap while driving
         c, radius = self.config, self.traffic.context_radius_m
-        limits = be.add_ego_on_route(
-            EGO_ID, route, fx, fy, angle, length_m=c.car_length_m, width_m=c.car_width_m
-        )
+        limits = be.add_ego(
+            EGO_ID, fx, fy, angle, length_m=c.car_length_m, width_m=c.car_width_m,
+            route_edges=route,
+        )  # fmt: skip
         self._accel_mps2, self._decel_mps2, self._vtype_max_mps = limits
         be.subscribe_context_vars(EGO_ID, radius, (*CONTEXT_VARS, VAR_SPEED))
         be.subscribe_ego_state(EGO_ID)

@@ -302,17 +302,20 @@ class Backend:
         *,
         length_m: float,
         width_m: float,
+        route_edges: Sequence[str] | None = None,
         color: tuple[int, int, int, int] = (255, 40, 40, 255),
         base_type: str = "DEFAULT_VEHTYPE",
-    ) -> None:
-        """Insert a vehicle of its own vType `<ego_id>_type` at a pose; SUMO never drives it.
+    ) -> tuple[float, float, float]:
+        """Insert a vehicle of its own vType `<ego_id>_type` at a pose; SUMO never drives it
+        (speed and lane-change modes 0: no safety checks), the env moves it every step.
 
-        Its speed and lane-change modes are zeroed so SUMO applies no safety checks to it; the
-        env moves it every step with `move`.
+        With `route_edges` it replaces an ego already in and gets that route, so SUMO's junction
+        logic sees where it goes (SUMO issue #6140) and `getNextTLS` reports its signals; it is
+        then moved with `move_on_route`. Without, a one-edge route where it stands, moved with
+        `move`. Returns its vType's (accel, decel, max speed) in m/s^2 and m/s.
         """
         api = self._api
         type_id = f"{ego_id}_type"
-        route_id = f"{ego_id}_route"
         with self._guard("inserting", ego_id):
             if type_id not in api.vehicletype.getIDList():
                 api.vehicletype.copy(base_type, type_id)
@@ -320,13 +323,23 @@ class Backend:
                 api.vehicletype.setWidth(type_id, width_m)
                 api.vehicletype.setColor(type_id, color)
                 api.vehicletype.setVehicleClass(type_id, "passenger")
-            edge = self.road_at(x_m, y_m)
-            if route_id not in api.route.getIDList():
-                api.route.add(route_id, [edge])
+            if route_edges is None:
+                route_id, keep_route = f"{ego_id}_route", 2
+                if route_id not in api.route.getIDList():
+                    api.route.add(route_id, [self.road_at(x_m, y_m)])
+            else:
+                route_id, keep_route = f"{ego_id}_route_{next(_labels)}", 3
+                if ego_id in api.vehicle.getIDList():
+                    api.vehicle.remove(ego_id)
+                api.route.add(route_id, list(route_edges))
             api.vehicle.add(ego_id, route_id, typeID=type_id, depart="now")
             api.vehicle.setSpeedMode(ego_id, 0)
             api.vehicle.setLaneChangeMode(ego_id, 0)
-            api.vehicle.moveToXY(ego_id, "", -1, x_m, y_m, angle_deg, 2)
+            if route_edges is not None:
+                api.vehicle.setSpeedFactor(ego_id, 1.0)
+            api.vehicle.moveToXY(ego_id, "", -1, x_m, y_m, angle_deg, keep_route)
+            vt = api.vehicletype
+            return (vt.getAccel(type_id), vt.getDecel(type_id), vt.getMaxSpeed(type_id))
 
     def remove(self, vehicle_id: str) -> None:
         with self._guard("removing", vehicle_id):
@@ -364,47 +377,6 @@ class Backend:
             return list(self._api.vehicle.getIDList())
 
     # --- the ego on its route, signals, SUMO's own drivers (issue 12) -------------------
-
-    def add_ego_on_route(
-        self,
-        ego_id: str,
-        edges: Sequence[str],
-        x_m: float,
-        y_m: float,
-        angle_deg: float,
-        *,
-        length_m: float,
-        width_m: float,
-        color: tuple[int, int, int, int] = (255, 40, 40, 255),
-        base_type: str = "DEFAULT_VEHTYPE",
-    ) -> tuple[float, float, float]:
-        """Insert the ego on a route of `edges` (replacing an ego already in) at a pose.
-
-        Unlike `add_ego`'s one-edge route, SUMO's junction logic then sees where the ego
-        goes (SUMO issue #6140) and `getNextTLS` reports its signals. SUMO never drives it
-        (speed and lane-change modes 0, speed factor 1); `move_on_route` moves it. Returns
-        its vType's (accel, decel, max speed) in m/s^2 and m/s.
-        """
-        api = self._api
-        type_id = f"{ego_id}_type"
-        route_id = f"{ego_id}_route_{next(_labels)}"
-        with self._guard(f"inserting {ego_id} on its route"):
-            if type_id not in api.vehicletype.getIDList():
-                api.vehicletype.copy(base_type, type_id)
-                api.vehicletype.setLength(type_id, length_m)
-                api.vehicletype.setWidth(type_id, width_m)
-                api.vehicletype.setColor(type_id, color)
-                api.vehicletype.setVehicleClass(type_id, "passenger")
-            if ego_id in api.vehicle.getIDList():
-                api.vehicle.remove(ego_id)
-            api.route.add(route_id, list(edges))
-            api.vehicle.add(ego_id, route_id, typeID=type_id, depart="now")
-            api.vehicle.setSpeedMode(ego_id, 0)
-            api.vehicle.setLaneChangeMode(ego_id, 0)
-            api.vehicle.setSpeedFactor(ego_id, 1.0)
-            api.vehicle.moveToXY(ego_id, "", -1, x_m, y_m, angle_deg, 3)
-            vt = api.vehicletype
-            return (vt.getAccel(type_id), vt.getDecel(type_id), vt.getMaxSpeed(type_id))
 
     def move_on_route(self, vehicle_id: str, x_m: float, y_m: float, angle_deg: float) -> None:
         """`move` that keeps the vehicle's route (moveToXY keepRoute=3: mapped onto its route,
