@@ -158,13 +158,13 @@ def run_specs_on_ray(
         )
         results = tuner.fit()
     statuses = trial_statuses(results, f"{storage}/{tuner_name}")
-    failed = []
-    for result in results:
-        name = result.config["run"]
-        if result.error is not None:
-            failed.append(f"{name}: {trial_error(result.error)}")
-        elif statuses.get(result.path) != "TERMINATED":
-            failed.append(f"{name}: did not finish (interrupted)")
+    failed = [
+        f"{result.config['run']}: {trial_error(result.error)}"
+        for result in results
+        if result.error is not None
+    ]
+    if not failed and any(statuses.get(r.path) != "TERMINATED" for r in results):
+        raise KeyboardInterrupt  # Ctrl-C: Tune stopped the trials; compare again resumes them
     if failed:
         raise ToolError(f"compare --engine ray: {len(failed)} run(s) failed: {'; '.join(failed)}")
     runs = []

@@ -269,6 +269,7 @@ def _space(
     _known(path, f"[{table_name}].", table, allowed)
     hints = typing.get_type_hints(cls)
     where = f"{path}: [{table_name}]"
+    table = {k: _resolve_paths(path, hints[k], v) for k, v in table.items()}
     fixed = {k: v for k, v in table.items() if not _is_search(v)}
     from_dict(cls, {**base, **fixed}, where)
     out: dict[str, Any] = {}
@@ -303,6 +304,21 @@ def _space(
             values[i] = to_dict(checked)[key]
         out[key] = Dimension(kind, tuple(values))
     return out
+
+
+def _resolve_paths(path: Path, hint: Any, value: Any) -> Any:
+    """Relative paths of Path fields, resolved against the sweep file's directory (trials run
+    in their own working directories)."""
+    if Path not in (hint, *typing.get_args(hint)):
+        return value
+    if isinstance(value, str) and not Path(value).is_absolute():
+        return str((path.parent / value).resolve())
+    if isinstance(value, dict):
+        return {
+            k: [_resolve_paths(path, hint, v) for v in vs] if isinstance(vs, list) else vs
+            for k, vs in value.items()
+        }
+    return value
 
 
 def _is_search(value: Any) -> bool:

@@ -1,0 +1,72 @@
+"""`compare --engine local` vs `--engine ray`, back to back: wall times, their ratio, same results?
+
+Each engine runs the whole `memphis-sumo compare` command in a fresh process (imports, Ray's
+start-up, every run's training and evaluation, the report), on a reduced budget: an episode
+budget per run (a wall-time budget would make the runs depend on the machine's load, so the
+per-run results could not match) with a large --minutes-per-run. "Identical" compares every
+run's results.json entry (training episodes, evaluation summary) and episodes.csv (all columns
+but elapsed_s). Usage:
+
+    python scripts/bench_compare_engines.py [--seeds 3] [--episodes 40] [--max-episode-steps 300]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+
+def run_engine(engine: str, out: Path, args: argparse.Namespace) -> float:
+    """Wall seconds of one `memphis-sumo compare` with `--engine engine` into `out`."""
+    cmd = [sys.executable, "-m", "memphis_sumo.cli", "compare", "--engine", engine]
+    cmd += ["--seeds", str(args.seeds), "--episodes", str(args.episodes)]
+    cmd += ["--max-episode-steps", str(args.max_episode_steps), "--minutes-per-run", "60"]
+    cmd += ["--eval-episodes", str(args.eval_episodes), "--out", str(out), "--no-progress"]
+    start = time.perf_counter()
+    subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
+    return time.perf_counter() - start
+
+
+def per_run(out: Path) -> list[dict]:
+    """Every run's results (results.json entry without its directory, episodes.csv rows)."""
+    runs = json.loads((out / "report" / "results.json").read_text())["runs"]
+    rows = []
+    for run in runs:
+        csv = (out / "runs" / f"{run['algo']}-{run['seed']}" / "episodes.csv").read_text()
+        rows.append(
+            {
+                **{k: v for k, v in run.items() if k != "dir"},
+                "episodes_csv": [line.rsplit(",", 1)[0] for line in csv.splitlines()],
+            }
+        )
+    return rows
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seeds", type=int, default=3)
+    parser.add_argument("--episodes", type=int, default=40, help="training episodes per run")
+    parser.add_argument("--max-episode-steps", type=int, default=300)
+    parser.add_argument("--eval-episodes", type=int, default=3)
+    args = parser.parse_args()
+    with tempfile.TemporaryDirectory() as tmp:
+        times = {e: run_engine(e, Path(tmp) / e, args) for e in ("local", "ray")}
+        same = per_run(Path(tmp) / "local") == per_run(Path(tmp) / "ray")
+    runs = 4 * args.seeds
+    print(
+        f"compare, {runs} runs ({args.episodes} episodes of <= {args.max_episode_steps} steps, "
+        f"{args.eval_episodes} eval episodes each)"
+    )
+    print(f"--engine local: {times['local']:.1f} s")
+    print(f"--engine ray:   {times['ray']:.1f} s (Ray's start-up included)")
+    print(f"ratio ray/local: {times['ray'] / times['local']:.2f}")
+    print(f"per-run results identical: {same}")
+
+
+if __name__ == "__main__":
+    main()
