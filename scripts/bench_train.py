@@ -6,12 +6,16 @@ per env step, target sync every 500 steps, epsilon decayed linearly, one torch t
 figure is env steps per second including the updates (and, for ours, the per-episode atomic
 checkpoint and CSV/TensorBoard logging). Usage:
 
-    python scripts/bench_train.py [--steps 20000] [--repeats 1]
+    python scripts/bench_train.py [--steps 20000] [--rounds 3]
+
+Each round runs both, in alternating order; the ratio is taken per round (the machine may be
+shared, so absolute rates drift) and reported as median and range over the rounds.
 """
 
 from __future__ import annotations
 
 import argparse
+import statistics
 import tempfile
 import time
 from pathlib import Path
@@ -85,24 +89,39 @@ def bench_sb3(steps: int, seed: int) -> float:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=20_000, help="env steps per measurement")
-    parser.add_argument("--repeats", type=int, default=1, help="alternating measurements each")
+    parser.add_argument("--rounds", type=int, default=3, help="rounds (one run of each per round)")
     args = parser.parse_args()
     torch.set_num_threads(1)
     import memphis_sumo  # noqa: F401  (registers the env)
 
     gym.make("MemphisTrack-v0").close()  # build/cache the track and compile kernels first
-    ours, sb3 = [], []
-    for r in range(args.repeats):
-        ours.append(bench_ours(args.steps, seed=r))
-        sb3.append(bench_sb3(args.steps, seed=r))
-        print(f"repeat {r}: ours {ours[-1]:8.0f} steps/s   SB3 DQN {sb3[-1]:8.0f} steps/s")
-    best_ours, best_sb3 = max(ours), max(sb3)
-    print(f"{'':10}{'env steps/s (incl. updates)':>30}")
-    print(f"{'ours':10}{best_ours:>30.0f}")
-    print(f"{'SB3 DQN':10}{best_sb3:>30.0f}")
+    bench_ours(600, seed=0)  # warm-up: numba kernels compiled or loaded from cache, imports done
+    bench_sb3(600, seed=0)
+    ours, sb3, ratios = [], [], []
+    for r in range(args.rounds):
+        # alternate which runs first, so a load change on the shared machine hits both alike
+        if r % 2 == 0:
+            a = bench_ours(args.steps, seed=r)
+            b = bench_sb3(args.steps, seed=r)
+        else:
+            b = bench_sb3(args.steps, seed=r)
+            a = bench_ours(args.steps, seed=r)
+        ours.append(a)
+        sb3.append(b)
+        ratios.append(a / b)
+        print(f"round {r}: ours {a:7.0f} steps/s   SB3 DQN {b:7.0f} steps/s   ratio {a / b:.2f}x")
+
+    def spread(values: list[float], fmt: str) -> str:
+        return (
+            f"median {format(statistics.median(values), fmt)}  "
+            f"(range {format(min(values), fmt)} - {format(max(values), fmt)})"
+        )
+
+    print(f"ours     env steps/s (incl. updates): {spread(ours, '.0f')}")
+    print(f"SB3 DQN  env steps/s (incl. updates): {spread(sb3, '.0f')}")
     print(
-        f"ratio ours / SB3: {best_ours / best_sb3:.2f}x  ({args.steps} steps, batch 128, "
-        f"train every step, torch threads 1)"
+        f"ratio ours / SB3 per round: {spread(ratios, '.2f')}  ({args.rounds} rounds of "
+        f"{args.steps} steps, batch 128, train every step, torch threads 1)"
     )
 
 

@@ -41,6 +41,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from memphis_sumo.agents.buffer import Batch
+from memphis_sumo.agents.fast_update import FlatAdam, fast_update, same_architecture
 from memphis_sumo.agents.networks import NumpyActor, QNetwork
 from memphis_sumo.agents.priority import priority_bonus
 
@@ -228,7 +229,49 @@ def update(
     loss: str = "mse",
     max_grad_norm: float = 0.0,
 ) -> torch.Tensor:
-    """One gradient step on the TD error of `batch`; returns the loss (a 0-d tensor)."""
+    """One gradient step on the TD error of `batch`; returns the loss (a 0-d tensor).
+
+    With the optimizer of `make_optimizer` on QNetworks (the training loop's case) this runs
+    the compiled update of `fast_update.py` (~10x faster; same parameters up to float32
+    rounding, see tests/test_agents_fast_update.py); anything else runs `torch_update`.
+    """
+    arrays = _fast_path_arrays(online, target, optimizer, batch)
+    if arrays is None:
+        return torch_update(
+            online,
+            target,
+            optimizer,
+            batch,
+            gamma=gamma,
+            double_q=double_q,
+            loss=loss,
+            max_grad_norm=max_grad_norm,
+        )
+    value = fast_update(
+        online,  # type: ignore[arg-type]
+        target,  # type: ignore[arg-type]
+        optimizer,  # type: ignore[arg-type]
+        *arrays,
+        gamma=gamma,
+        double_q=double_q,
+        loss=loss,
+        max_grad_norm=max_grad_norm,
+    )
+    return torch.tensor(value, dtype=torch.float32)
+
+
+def torch_update(
+    online: nn.Module,
+    target: nn.Module,
+    optimizer: torch.optim.Optimizer,
+    batch: Batch,
+    *,
+    gamma: float,
+    double_q: bool,
+    loss: str = "mse",
+    max_grad_norm: float = 0.0,
+) -> torch.Tensor:
+    """`update` in plain torch (autograd + the optimizer's step): the reference implementation."""
     targets = td_targets(batch, online, target, gamma, double_q)
     q_taken = online(batch.obs).gather(1, batch.actions.unsqueeze(1)).squeeze(1)
     if loss == "huber":
@@ -243,8 +286,41 @@ def update(
     return value.detach()
 
 
-def make_optimizer(net: nn.Module, learning_rate: float) -> torch.optim.Optimizer:
-    """Adam; the fused CPU kernel is a single op per step (the MLP is tiny, overhead dominates)."""
+def _fast_path_arrays(
+    online: nn.Module, target: nn.Module, optimizer: torch.optim.Optimizer, batch: Batch
+) -> tuple[np.ndarray, ...] | None:
+    """The batch as the compiled update's arrays, or None where only torch can do the step."""
+    if not (
+        isinstance(optimizer, FlatAdam)
+        and optimizer.net is online
+        and isinstance(target, QNetwork)
+        and same_architecture(online, target)  # type: ignore[arg-type]
+        and optimizer.fast_step_supported()
+    ):
+        return None
+    tensors = (batch.obs, batch.actions, batch.rewards, batch.next_obs, batch.terminated)
+    dtypes = (torch.float32, torch.int64, torch.float32, torch.float32, torch.float32)
+    arrays = []
+    for tensor, dtype in zip(tensors, dtypes, strict=True):
+        if tensor.dtype != dtype or tensor.requires_grad or tensor.device.type != "cpu":
+            return None
+        arrays.append(tensor.numpy())
+    obs, actions = arrays[0], arrays[1]
+    if obs.ndim != 2 or obs.shape[1] != online.obs_size or actions.shape != (obs.shape[0],):
+        return None
+    return tuple(arrays)
+
+
+def make_optimizer(
+    net: nn.Module, learning_rate: float, fast: bool = True
+) -> torch.optim.Optimizer:
+    """Adam. For a QNetwork with `fast` (default) a `FlatAdam`, which `update` steps with the
+    compiled update; else torch's Adam (the fused CPU kernel: one op per step)."""
+    if fast and isinstance(net, QNetwork):
+        try:
+            return FlatAdam(net, learning_rate, fused=True)
+        except (RuntimeError, TypeError):  # pragma: no cover - torch builds without fused Adam
+            return FlatAdam(net, learning_rate, fused=None)
     try:
         return torch.optim.Adam(net.parameters(), lr=learning_rate, fused=True)
     except (RuntimeError, TypeError):  # pragma: no cover - torch builds without fused Adam

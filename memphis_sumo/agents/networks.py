@@ -52,12 +52,43 @@ class QNetwork(nn.Module):
             width = hidden
         layers.append(nn.Linear(width, self.n_actions))
         self.layers = nn.Sequential(*layers)
+        self.flat = _flatten_parameters(self)
+        self._flat_views = [(p, p.data_ptr()) for p in self.parameters()]
+
+    def flat_parameters(self) -> torch.Tensor:
+        """All weights and biases as one float32 vector (W1, b1, W2, b2, ... in torch's order).
+
+        The parameters are views into it (so in-place writes to either are seen by both); the
+        fast update (`fast_update.py`) works on it. Raises if something rebound a parameter
+        (e.g. `net.double()`), so callers fall back to the torch path.
+        """
+        for p, address in self._flat_views:
+            if p.data_ptr() != address or p.dtype != torch.float32:
+                raise RuntimeError("QNetwork parameters are no longer views of its flat vector")
+        return self.flat
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         """Q-values, shape `(batch, n_actions)`, for observations of shape `(batch, obs_size)`."""
         if self.input_transform == "log":
             obs = torch.log1p(obs * LOG_SCALE) * (1.0 / math.log1p(LOG_SCALE))
         return self.layers(obs)
+
+
+def _flatten_parameters(net: nn.Module) -> torch.Tensor:
+    """Move `net`'s parameters into one contiguous float32 vector, leaving them as its views.
+
+    Values and the init RNG draws are unchanged; `load_state_dict` copies in place, so the
+    views (and NumpyActor's, and the fast update's) survive loading weights.
+    """
+    params = list(net.parameters())
+    flat = torch.empty(sum(p.numel() for p in params), dtype=torch.float32)
+    offset = 0
+    for p in params:
+        n = p.numel()
+        flat[offset : offset + n].copy_(p.data.reshape(-1))
+        p.data = flat[offset : offset + n].view_as(p)
+        offset += n
+    return flat
 
 
 def layer_parameter_counts(net: nn.Module) -> list[int]:
