@@ -1,23 +1,23 @@
-"""The DQN update (TD targets, loss, backward, gradient clipping, Adam) as one numba call.
+"""The DQN update (TD targets, loss, backward, gradient clipping, Adam) without autograd.
 
 The 7-64-64-3 network's update is ~5 M floating-point operations at batch 128, so torch spends
-most of its ~700 us in per-op overhead (autograd, dispatch, the optimizer's Python). This
-module does the same maths in one compiled call on the QNetwork's flat float32 parameter
-vector (`QNetwork.flat_parameters`, which its torch parameters are views of) and on Adam
-moments that are views of the torch optimizer's own state, so checkpoints, `state_dict()` and
-`load_state_dict()` stay torch's. `algorithms.update` keeps the torch version as the
-reference; tests check both give the same parameters after many updates (float32 rounding
-only: the sums run in another order).
-
-Layout: activations are batch-major `(B, width)`; each layer's inner loop runs over a
-contiguous feature axis, so it vectorises without reassociating any sum (every output is
-accumulated in the same order on every call: deterministic, and the compiled code uses FMA
-where the CPU has it). ReLU zeros are skipped (their products are zero).
+most of its ~700 us in per-op overhead (autograd, dispatch, the optimizer's Python). Here the
+same maths runs as a dozen BLAS products (numpy's `matmul` with `out=`, into preallocated
+arrays) glued by four small numba kernels (bias + ReLU, TD targets + loss + its gradient, ReLU
+backward, clipping + Adam), on the QNetwork's flat float32 parameter vector (which its torch
+parameters are views of) and on Adam moments that are views of the torch optimizer's own state,
+so checkpoints, `state_dict()` and `load_state_dict()` stay torch's. `algorithms.update` keeps
+the torch version as the reference; tests check both give the same parameters (float32
+rounding only: the sums run in another order). The same inputs give the same bits: nothing
+here depends on timing or threads (OpenBLAS splits a product by output blocks, never a sum).
 """
 
 from __future__ import annotations
 
+import ctypes
 import math
+from collections.abc import Callable
+from pathlib import Path
 
 import numba
 import numpy as np
@@ -27,238 +27,115 @@ from memphis_sumo.agents.networks import LOG_SCALE, QNetwork
 
 _LOG_NORM = np.float32(1.0 / math.log1p(LOG_SCALE))
 _F32 = np.float32
+_TINY = np.float32(np.finfo(np.float32).tiny)  # smallest normal float32
 
 
-@numba.njit(cache=True, fastmath={"contract"}, inline="always")
-def _acc_rows(out, coefs, idx, n, rows):
-    """`out += sum(coefs[i] * rows[idx[i]] for i < n)`, in that order, four rows per pass.
+def _openblas_thread_setter() -> Callable[[int], int] | None:
+    """numpy's OpenBLAS `openblas_set_num_threads_local` (this thread only; returns the old
+    count), or None where numpy links another BLAS or an OpenBLAS older than 0.3.27.
 
-    The one inner loop of every product here: it runs over `out`'s contiguous axis, so it
-    vectorises without reordering any sum; the four-row passes cut its loads and stores
-    (more rows per pass exceed LLVM's runtime alias checks and it stops vectorising).
+    Why: OpenBLAS splits a 128x64x64 product over its threads; on a loaded 2-core machine
+    waiting for the other thread made an update take 4 ms instead of 0.1 ms.
     """
-    m = out.shape[0]
-    i = 0
-    while i + 4 <= n:
-        c0, c1, c2, c3 = coefs[i], coefs[i + 1], coefs[i + 2], coefs[i + 3]
-        r0, r1, r2, r3 = rows[idx[i]], rows[idx[i + 1]], rows[idx[i + 2]], rows[idx[i + 3]]
-        for j in range(m):
-            out[j] += c0 * r0[j] + c1 * r1[j] + c2 * r2[j] + c3 * r3[j]
-        i += 4
-    while i < n:
-        c0, r0 = coefs[i], rows[idx[i]]
-        for j in range(m):
-            out[j] += c0 * r0[j]
-        i += 1
+    libs = Path(np.__file__).parent.parent / "numpy.libs"
+    for path in sorted(libs.glob("libscipy_openblas*.so*")) if libs.is_dir() else []:
+        try:
+            setter = ctypes.CDLL(str(path)).openblas_set_num_threads_local
+        except (OSError, AttributeError):
+            continue
+        setter.argtypes, setter.restype = [ctypes.c_int], ctypes.c_int
+        return setter
+    return None
 
 
-@numba.njit(cache=True, inline="always")
-def _nonzeros(values, idx, coefs):
-    """Indices and values of the nonzero entries of `values` (ReLU zeros add nothing)."""
-    n = 0
-    for k in range(values.shape[0]):  # branch-free: ReLU zeros are unpredictable
-        v = values[k]
-        idx[n] = k
-        coefs[n] = v
-        n += v != 0.0
-    return n
+_SET_BLAS_THREADS = _openblas_thread_setter()
 
 
-@numba.njit(cache=True, inline="always")
-def _matrix(flat, offset, n_rows, n_cols):
-    """The `(n_rows, n_cols)` row-major matrix stored in `flat` at `offset` (a view)."""
-    return flat[offset : offset + n_rows * n_cols].reshape((n_rows, n_cols))
+@numba.njit(cache=True, error_model="numpy")
+def _log_inputs(obs, out):
+    """`QNetwork`'s log input transform, `log1p(1000 x) / log1p(1000)`, into `out`."""
+    for b in range(obs.shape[0]):
+        for k in range(obs.shape[1]):
+            out[b, k] = np.log1p(obs[b, k] * _F32(LOG_SCALE)) * _LOG_NORM
 
 
-@numba.njit(cache=True, inline="always")
-def _width(layout, layer):
-    """Width of activation `layer`: 0 is the input, `l + 1` the output of linear layer `l`."""
-    return layout[0, 3] if layer == 0 else layout[layer - 1, 2]
+@numba.njit(cache=True, error_model="numpy")
+def _bias_relu(h, bias, relu):
+    """`h += bias`, then ReLU in place where `relu` (every layer but the last)."""
+    for b in range(h.shape[0]):
+        for j in range(h.shape[1]):
+            v = h[b, j] + bias[j]
+            if relu and v < 0.0:  # NaN stays NaN, as torch.relu
+                v = 0.0
+            h[b, j] = v
 
 
-@numba.njit(cache=True, inline="always")
-def _layer(acts, layout, layer, n_batch):
-    """Activation `layer` as a contiguous `(n_batch, width)` view of the flat `acts`."""
-    offset = 0
-    for i in range(layer):
-        offset += n_batch * _width(layout, i)
-    return _matrix(acts, offset, n_batch, _width(layout, layer))
-
-
-@numba.njit(cache=True)
-def _transpose_weights(theta, layout, wt):
-    """`wt` holds each layer's weight matrix transposed, `(in, out)`, at the same offset."""
-    for layer in range(layout.shape[0]):
-        w_off, n_out, n_in = layout[layer, 0], layout[layer, 2], layout[layer, 3]
-        w = _matrix(theta, w_off, n_out, n_in)
-        w_t = _matrix(wt, w_off, n_in, n_out)
-        for j in range(n_out):
-            for k in range(n_in):
-                w_t[k, j] = w[j, k]
-
-
-@numba.njit(cache=True, fastmath={"contract"})
-def _forward(theta, wt, layout, obs, acts, idx, coefs, log_inputs):
-    """Q-values of `obs` (B, I) into activation L; activation l is layer l's input (post-ReLU)."""
-    n_batch, n_in0 = obs.shape
-    x0 = _layer(acts, layout, 0, n_batch)
-    for b in range(n_batch):
-        for k in range(n_in0):
-            v = obs[b, k]
-            if log_inputs:
-                v = np.log1p(v * _F32(LOG_SCALE)) * _LOG_NORM
-            x0[b, k] = v
-    n_layers = layout.shape[0]
-    for layer in range(n_layers):
-        w_off, b_off = layout[layer, 0], layout[layer, 1]
-        n_out, n_in = layout[layer, 2], layout[layer, 3]
-        w_t = _matrix(wt, w_off, n_in, n_out)
-        bias = theta[b_off : b_off + n_out]
-        relu = layer < n_layers - 1
-        src = _layer(acts, layout, layer, n_batch)
-        dst = _layer(acts, layout, layer + 1, n_batch)
-        for b in range(n_batch):
-            row = dst[b]
-            row[:] = 0.0
-            n = _nonzeros(src[b], idx, coefs)
-            _acc_rows(row, coefs, idx, n, w_t)
-            for j in range(n_out):
-                v = row[j] + bias[j]
-                if relu and v < 0.0:
-                    v = 0.0
-                row[j] = v
-
-
-@numba.njit(cache=True, fastmath={"contract"})
-def _dqn_update(
-    theta,
-    theta_target,
-    wt,
-    wt_target,
-    layout,
-    obs,
-    actions,
-    rewards,
-    next_obs,
-    terminated,
-    acts,
-    acts_next,
-    delta,
-    delta_prev,
-    grad,
-    exp_avg,
-    exp_avg_sq,
-    steps,
-    gamma,
-    double_q,
-    huber,
-    max_grad_norm,
-    lr,
-    beta1,
-    beta2,
-    eps,
-    log_inputs,
+@numba.njit(cache=True, error_model="numpy")
+def _td_loss(
+    q, q_next, q_next_online, actions, rewards, terminated, gamma, double_q, huber, delta, g_bias
 ):
-    """One DQN step in place on `theta`, `exp_avg`, `exp_avg_sq`, `steps`; returns the loss."""
-    n_batch = obs.shape[0]
-    n_layers = layout.shape[0]
-    n_actions = layout[n_layers - 1, 2]
-    width = n_batch
-    for layer in range(n_layers + 1):
-        width = max(width, _width(layout, layer))
-    idx = np.empty(width, dtype=np.int64)
-    coefs = np.empty(width, dtype=np.float32)
-    q_next = _layer(acts_next, layout, n_layers, n_batch)
-    q_now = _layer(acts, layout, n_layers, n_batch)
-    # -- TD targets: r + gamma * (1 - terminated) * V(s') ------------------------------------
-    _transpose_weights(theta, layout, wt)
-    best = np.zeros(n_batch, dtype=np.int64)
-    if double_q:  # the online net picks the next action
-        _forward(theta, wt, layout, next_obs, acts_next, idx, coefs, log_inputs)
-        for b in range(n_batch):
-            q = q_next[b]
-            for a in range(1, n_actions):
-                if q[a] > q[best[b]]:
-                    best[b] = a
-    _transpose_weights(theta_target, layout, wt_target)
-    _forward(theta_target, wt_target, layout, next_obs, acts_next, idx, coefs, log_inputs)
-    targets = np.empty(n_batch, dtype=np.float32)
+    """TD targets, the loss (mean over the batch) and its gradient w.r.t. the Q-values.
+
+    Targets: `r + gamma * (1 - terminated) * V(s')`, `V(s') = max_a q_next(s', a)`, or with
+    `double_q` `q_next(s', argmax_a q_next_online(s', a))`. `delta` gets dLoss/dQ (nonzero only
+    at the taken actions), `g_bias` its column sums (the last layer's bias gradient).
+    """
+    n_batch, n_actions = q.shape
     g32 = _F32(gamma)
-    for b in range(n_batch):
-        q = q_next[b]
-        if double_q:
-            value = q[best[b]]
-        else:
-            value = q[0]
-            for a in range(1, n_actions):
-                if q[a] > value or np.isnan(q[a]):
-                    value = q[a]
-        targets[b] = rewards[b] + g32 * (_F32(1.0) - terminated[b]) * value
-    # -- loss and its gradient w.r.t. the taken action's Q-value -----------------------------
-    _forward(theta, wt, layout, obs, acts, idx, coefs, log_inputs)
-    d_out = _matrix(delta, 0, n_batch, n_actions)
-    d_out[:] = 0.0
+    norm = _F32(1.0 / n_batch) if huber else _F32(2.0 / n_batch)
+    delta[:] = 0.0
+    g_bias[:] = 0.0
     loss = 0.0
-    if huber:
-        norm = _F32(1.0 / n_batch)
-    else:
-        norm = _F32(2.0 / n_batch)
     for b in range(n_batch):
-        if actions[b] < 0 or actions[b] >= n_actions:
+        a_taken = actions[b]
+        if a_taken < 0 or a_taken >= n_actions:
             raise ValueError("fast_update: an action index is out of range")
-        d = q_now[b, actions[b]] - targets[b]
-        if huber:
+        if double_q:
+            best = 0
+            for a in range(1, n_actions):
+                if q_next_online[b, a] > q_next_online[b, best]:
+                    best = a
+            value = q_next[b, best]
+        else:
+            value = q_next[b, 0]
+            for a in range(1, n_actions):
+                if q_next[b, a] > value or np.isnan(q_next[b, a]):
+                    value = q_next[b, a]
+        target = rewards[b] + g32 * (_F32(1.0) - terminated[b]) * value
+        d = q[b, a_taken] - target
+        if huber:  # smooth L1 with beta 1, as F.smooth_l1_loss
             z = abs(d)
             loss += 0.5 * d * d if z < 1.0 else z - 0.5
-            if d < -1.0:
-                g = -norm
-            elif d > 1.0:
-                g = norm
-            else:
-                g = norm * d
+            g = -norm if d < -1.0 else (norm if d > 1.0 else norm * d)
         else:
             loss += d * d
             g = d * norm
-        d_out[b, actions[b]] = g
-    # -- backward ---------------------------------------------------------------------------
-    grad[:] = 0.0
-    for layer in range(n_layers - 1, -1, -1):
-        w_off, b_off = layout[layer, 0], layout[layer, 1]
-        n_out, n_in = layout[layer, 2], layout[layer, 3]
-        x = _layer(acts, layout, layer, n_batch)
-        d_out = _matrix(delta, 0, n_batch, n_out)
-        g_w = _matrix(grad, w_off, n_out, n_in)
-        # dW = delta^T x, summed over the batch in order; the inner loop over the longer axis
-        if n_out >= n_in:
-            g_t = _matrix(wt_target, w_off, n_in, n_out)  # scratch (redone every update)
-            for k in range(n_in):
-                g_t[k] = 0.0
-                n = _nonzeros(x[:, k], idx, coefs)
-                _acc_rows(g_t[k], coefs, idx, n, d_out)
-            for j in range(n_out):
-                for k in range(n_in):
-                    g_w[j, k] = g_t[k, j]
-        else:
-            for j in range(n_out):
-                n = _nonzeros(d_out[:, j], idx, coefs)
-                _acc_rows(g_w[j], coefs, idx, n, x)
-        g_b = grad[b_off : b_off + n_out]
-        for b in range(n_batch):
-            for j in range(n_out):
-                g_b[j] += d_out[b, j]
-        if layer > 0:  # gradient w.r.t. this layer's input, through the previous ReLU
-            w = _matrix(theta, w_off, n_out, n_in)
-            d_prev = _matrix(delta_prev, 0, n_batch, n_in)
-            for b in range(n_batch):
-                d_in = d_prev[b]
-                d_in[:] = 0.0
-                n = _nonzeros(d_out[b], idx, coefs)
-                _acc_rows(d_in, coefs, idx, n, w)
-                for k in range(n_in):
-                    if x[b, k] <= 0.0:
-                        d_in[k] = 0.0
-            delta, delta_prev = delta_prev, delta
-    # -- gradient clipping (torch.nn.utils.clip_grad_norm_) ----------------------------------
+        delta[b, a_taken] = g
+        g_bias[a_taken] += g
+    return loss / n_batch
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _relu_backward(d, h, g_bias):
+    """`d` (dLoss/d of a hidden layer's output) through its ReLU, in place; `g_bias` its sums."""
+    g_bias[:] = 0.0
+    for b in range(d.shape[0]):
+        for k in range(d.shape[1]):
+            if h[b, k] <= 0.0:
+                d[b, k] = 0.0
+            g_bias[k] += d[b, k]
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _clip_and_adam(theta, grad, exp_avg, exp_avg_sq, steps, max_grad_norm, lr, beta1, beta2, eps):
+    """`clip_grad_norm_` (if `max_grad_norm > 0`), then torch's fused CPU Adam step, in place.
+
+    As torch: float32 moments and update, the bias corrections in double precision. One
+    difference: a moment below float32's smallest normal number (1.2e-38) is stored as 0.
+    Moments of parameters whose gradient stays 0 (dead ReLU units) decay through that range,
+    and x86 computes on subnormals ~100x slower (it made this step 20 us instead of 3); the
+    parameter step such a moment gives is < 1e-30, far below a float32 parameter's rounding.
+    """
     if max_grad_norm > 0.0:
         total = 0.0
         for i in range(grad.shape[0]):
@@ -267,7 +144,6 @@ def _dqn_update(
         if not coef >= 1.0:  # torch multiplies by min(coef, 1) (NaN included)
             for i in range(grad.shape[0]):
                 grad[i] *= coef
-    # -- Adam (torch's fused CPU kernel: float32 moments, double bias corrections) ------------
     for i in range(steps.shape[0]):
         steps[i] += 1.0
     step = int(steps[0])
@@ -279,21 +155,13 @@ def _dqn_update(
         g = grad[i]
         m = exp_avg[i] * b1 + g * c1
         v = exp_avg_sq[i] * b2 + g * g * c2
+        if abs(m) < _TINY:  # a dead unit's moments decay through the subnormals: store 0
+            m = _F32(0.0)
+        if v < _TINY:
+            v = _F32(0.0)
         exp_avg[i] = m
         exp_avg_sq[i] = v
         theta[i] = theta[i] - step_size * m / (np.sqrt(v) / bc2_sqrt + e)
-    return loss / n_batch
-
-
-def layer_layout(net: QNetwork) -> np.ndarray:
-    """`(layers, 4)` int64: weight offset, bias offset, outputs, inputs of each linear layer."""
-    rows, offset = [], 0
-    linears = [m for m in net.layers if isinstance(m, torch.nn.Linear)]
-    for linear in linears:
-        n_out, n_in = linear.weight.shape
-        rows.append((offset, offset + n_out * n_in, n_out, n_in))
-        offset += n_out * n_in + n_out
-    return np.asarray(rows, dtype=np.int64)
 
 
 class FlatAdam(torch.optim.Adam):
@@ -307,14 +175,13 @@ class FlatAdam(torch.optim.Adam):
     def __init__(self, net: QNetwork, lr: float, fused: bool | None = True) -> None:
         super().__init__(net.parameters(), lr=lr, fused=fused)
         self.net = net
-        self.layout = layer_layout(net)
         size = net.flat_parameters().numel()
         self.exp_avg = torch.zeros(size)
         self.exp_avg_sq = torch.zeros(size)
         self.steps = torch.zeros(len(self.param_groups[0]["params"]))
         self._views = (self.exp_avg.numpy(), self.exp_avg_sq.numpy(), self.steps.numpy())
         self._bind_state()
-        self._scratch: dict[int, tuple[np.ndarray, ...]] = {}
+        self._work: dict[int, _Workspace] = {}
 
     def _bind_state(self) -> None:
         """Point each parameter's torch Adam state at its slice of the flat vectors."""
@@ -354,28 +221,83 @@ class FlatAdam(torch.optim.Adam):
         self._bind_state()
 
     def fast_step_supported(self) -> bool:
-        """Plain Adam (no weight decay, amsgrad, maximize) on one group of the net's params."""
+        """Plain Adam (no weight decay, amsgrad, ...; a number as lr): what `fast_update` does."""
         if len(self.param_groups) != 1:
             return False
         group = self.param_groups[0]
-        plain = not (group["weight_decay"] or group["amsgrad"] or group["maximize"])
-        return plain and isinstance(group["lr"], float) and not torch.is_tensor(group["lr"])
+        special = ("weight_decay", "amsgrad", "maximize", "differentiable", "capturable")
+        lr = group["lr"]
+        number = isinstance(lr, (int, float)) and not isinstance(lr, bool)
+        return number and not any(group.get(key) for key in special)
 
-    def scratch(self, n_batch: int) -> tuple[np.ndarray, ...]:
+    def workspace(self, n_batch: int) -> _Workspace:
         """Work arrays for a batch of `n_batch` (kept per batch size)."""
-        if n_batch not in self._scratch:
-            widths = [int(self.layout[0, 3]), *(int(w) for w in self.layout[:, 2])]
-            size = self.exp_avg.numel()
-            self._scratch[n_batch] = (
-                np.zeros(size, np.float32),  # wt
-                np.zeros(size, np.float32),  # wt_target
-                np.zeros(n_batch * sum(widths), np.float32),  # acts (all layers, flat)
-                np.zeros(n_batch * sum(widths), np.float32),  # acts_next
-                np.zeros(n_batch * max(widths), np.float32),  # delta
-                np.zeros(n_batch * max(widths), np.float32),  # delta_prev
-                np.zeros(size, np.float32),  # grad
-            )
-        return self._scratch[n_batch]
+        work = self._work.get(n_batch)
+        if work is None:
+            work = self._work[n_batch] = _Workspace(self.net, n_batch)
+        return work
+
+
+class _Workspace:
+    """Preallocated activations, gradients and their per-layer views for one batch size."""
+
+    def __init__(self, net: QNetwork, n_batch: int) -> None:
+        sizes = [net.obs_size, *net.hidden_sizes, net.n_actions]
+
+        def activations() -> list[np.ndarray]:
+            return [np.zeros((n_batch, width), np.float32) for width in sizes]
+
+        self.acts, self.acts_next, self.acts_next_online = (
+            activations(),
+            activations(),
+            activations(),
+        )
+        self.deltas = activations()[1:]  # dLoss/d(output of layer l)
+        self.grad = np.zeros(net.flat.numel(), np.float32)
+        self.grad_layers = _layer_views(self.grad, sizes)
+
+
+def _layer_views(flat: np.ndarray, sizes: list[int]) -> list[tuple[np.ndarray, np.ndarray]]:
+    """`(weight (out, in), bias (out,))` views of each layer in a flat parameter vector."""
+    views, offset = [], 0
+    for n_in, n_out in zip(sizes[:-1], sizes[1:], strict=True):
+        weight = flat[offset : offset + n_out * n_in].reshape(n_out, n_in)
+        offset += n_out * n_in
+        views.append((weight, flat[offset : offset + n_out]))
+        offset += n_out
+    return views
+
+
+def numpy_layers(net: QNetwork) -> list[tuple[np.ndarray, np.ndarray]]:
+    """`net`'s layers as numpy views of its flat parameters (cached on the net)."""
+    flat = net.flat_parameters()
+    cached = getattr(net, "_numpy_layers", None)
+    if cached is None or cached[0] is not flat:
+        sizes = [net.obs_size, *net.hidden_sizes, net.n_actions]
+        cached = (flat, _layer_views(flat.numpy(), sizes))
+        net._numpy_layers = cached  # plain attribute: not a parameter, not in state_dict
+    return cached[1]
+
+
+def _forward(
+    layers: list[tuple[np.ndarray, np.ndarray]],
+    obs: np.ndarray,
+    acts: list[np.ndarray],
+    log_inputs: bool,
+) -> np.ndarray:
+    """Q-values of `obs` into `acts[-1]`; `acts[l]` is layer l's input (acts[0] the obs)."""
+    if log_inputs:
+        _log_inputs(obs, acts[0])
+        x = acts[0]
+    else:
+        x = acts[0] = obs
+    last = len(layers) - 1
+    for i, (weight, bias) in enumerate(layers):
+        h = acts[i + 1]
+        np.matmul(x, weight.T, out=h)
+        _bias_relu(h, bias, i < last)
+        x = h
+    return x
 
 
 def same_architecture(a: QNetwork, b: QNetwork) -> bool:
@@ -403,37 +325,56 @@ def fast_update(
     loss: str,
     max_grad_norm: float,
 ) -> float:
-    """The compiled update on numpy arrays (float32, actions int64); returns the loss."""
-    group = optimizer.param_groups[0]
-    beta1, beta2 = group["betas"]
-    exp_avg, exp_avg_sq, steps = optimizer._views
-    wt, wt_target, acts, acts_next, delta, delta_prev, grad = optimizer.scratch(obs.shape[0])
-    return _dqn_update(
-        online.flat_parameters().numpy(),
-        target.flat_parameters().numpy(),
-        wt,
-        wt_target,
-        optimizer.layout,
-        obs,
-        actions,
-        rewards,
-        next_obs,
-        terminated,
-        acts,
-        acts_next,
-        delta,
-        delta_prev,
-        grad,
-        exp_avg,
-        exp_avg_sq,
-        steps,
-        float(gamma),
-        bool(double_q),
-        loss == "huber",
-        float(max_grad_norm),
-        float(group["lr"]),
-        float(beta1),
-        float(beta2),
-        float(group["eps"]),
-        online.input_transform == "log",
-    )
+    """`algorithms.torch_update`'s step on numpy arrays (float32, actions int64); the loss."""
+    threads = _SET_BLAS_THREADS(1) if _SET_BLAS_THREADS is not None else None
+    try:
+        group = optimizer.param_groups[0]
+        work = optimizer.workspace(obs.shape[0])
+        log_inputs = online.input_transform == "log"
+        layers = numpy_layers(online)
+        # -- forward: target values of the next states, then the online Q-values ------------
+        q_next = _forward(numpy_layers(target), next_obs, work.acts_next, log_inputs)
+        q_next_online = q_next
+        if double_q:
+            q_next_online = _forward(layers, next_obs, work.acts_next_online, log_inputs)
+        q = _forward(layers, obs, work.acts, log_inputs)
+        # -- loss, then backward layer by layer into the flat gradient -----------------------
+        deltas, grads, acts = work.deltas, work.grad_layers, work.acts
+        last = len(layers) - 1
+        value = _td_loss(
+            q,
+            q_next,
+            q_next_online,
+            actions,
+            rewards,
+            terminated,
+            gamma,
+            double_q,
+            loss == "huber",
+            deltas[last],
+            grads[last][1],
+        )
+        for i in range(last, -1, -1):
+            np.matmul(deltas[i].T, acts[i], out=grads[i][0])
+            if i > 0:
+                np.matmul(deltas[i], layers[i][0], out=deltas[i - 1])
+                _relu_backward(deltas[i - 1], acts[i], grads[i - 1][1])
+        # -- clipping and Adam, in place on the parameters and the optimizer's moments -------
+        beta1, beta2 = group["betas"]
+        exp_avg, exp_avg_sq, steps = optimizer._views
+        _clip_and_adam(
+            online.flat.numpy(),
+            work.grad,
+            exp_avg,
+            exp_avg_sq,
+            steps,
+            float(max_grad_norm),
+            float(group["lr"]),
+            float(beta1),
+            float(beta2),
+            float(group["eps"]),
+        )
+        return float(value)
+    finally:
+        if threads is not None:
+            _SET_BLAS_THREADS(threads)
