@@ -32,6 +32,7 @@ linear learning-rate decay.
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Literal, NamedTuple
 
@@ -298,33 +299,49 @@ def _fast_path_arrays(
         and optimizer.fast_step_supported()
     ):
         return None
-    tensors = (batch.obs, batch.actions, batch.rewards, batch.next_obs, batch.terminated)
-    dtypes = (torch.float32, torch.int64, torch.float32, torch.float32, torch.float32)
-    arrays = []
-    for tensor, dtype in zip(tensors, dtypes, strict=True):
-        if tensor.dtype != dtype or tensor.requires_grad or tensor.device.type != "cpu":
-            return None
-        arrays.append(tensor.numpy())
-    obs, actions = arrays[0], arrays[1]
-    if obs.ndim != 2 or obs.shape[1] != online.obs_size or actions.shape != (obs.shape[0],):
+    try:  # .numpy() refuses tensors that need grad or live off the CPU
+        online.flat_parameters()  # type: ignore[operator]  (raises if a parameter was rebound)
+        target.flat_parameters()  # type: ignore[operator]
+        arrays = (
+            batch.obs.numpy(),
+            batch.actions.numpy(),
+            batch.rewards.numpy(),
+            batch.next_obs.numpy(),
+            batch.terminated.numpy(),
+        )
+    except (RuntimeError, TypeError):
         return None
-    return tuple(arrays)
+    obs, actions = arrays[0], arrays[1]
+    if (
+        actions.dtype != np.int64
+        or any(a.dtype != np.float32 for a in arrays[2:])
+        or obs.dtype != np.float32
+        or obs.ndim != 2
+        or obs.shape[1] != online.obs_size
+        or actions.shape != (obs.shape[0],)
+    ):
+        return None
+    return arrays
 
 
 def make_optimizer(
     net: nn.Module, learning_rate: float, fast: bool = True
 ) -> torch.optim.Optimizer:
     """Adam. For a QNetwork with `fast` (default) a `FlatAdam`, which `update` steps with the
-    compiled update; else torch's Adam (the fused CPU kernel: one op per step)."""
-    if fast and isinstance(net, QNetwork):
-        try:
-            return FlatAdam(net, learning_rate, fused=True)
-        except (RuntimeError, TypeError):  # pragma: no cover - torch builds without fused Adam
-            return FlatAdam(net, learning_rate, fused=None)
+    compiled update; else torch's Adam. Both use torch's fused CPU kernel for `step()`."""
+    if fast and isinstance(net, QNetwork) and net.has_flat_parameters():
+        return _fused_if_available(lambda fused: FlatAdam(net, learning_rate, fused=fused))
+    return _fused_if_available(
+        lambda fused: torch.optim.Adam(net.parameters(), lr=learning_rate, fused=fused)
+    )
+
+
+def _fused_if_available(build: Callable[[bool | None], torch.optim.Optimizer]):
+    """`build(fused=True)`, or torch's default Adam implementation where fused is missing."""
     try:
-        return torch.optim.Adam(net.parameters(), lr=learning_rate, fused=True)
+        return build(True)
     except (RuntimeError, TypeError):  # pragma: no cover - torch builds without fused Adam
-        return torch.optim.Adam(net.parameters(), lr=learning_rate)
+        return build(None)
 
 
 # -- acting ----------------------------------------------------------------------------------

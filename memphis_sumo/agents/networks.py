@@ -55,6 +55,12 @@ class QNetwork(nn.Module):
         self.flat = _flatten_parameters(self)
         self._flat_views = [(p, p.data_ptr()) for p in self.parameters()]
 
+    def has_flat_parameters(self) -> bool:
+        """Whether the parameters are still views of `flat` (see `flat_parameters`)."""
+        return all(
+            p.data_ptr() == address and p.dtype == torch.float32 for p, address in self._flat_views
+        )
+
     def flat_parameters(self) -> torch.Tensor:
         """All weights and biases as one float32 vector (W1, b1, W2, b2, ... in torch's order).
 
@@ -62,9 +68,8 @@ class QNetwork(nn.Module):
         fast update (`fast_update.py`) works on it. Raises if something rebound a parameter
         (e.g. `net.double()`), so callers fall back to the torch path.
         """
-        for p, address in self._flat_views:
-            if p.data_ptr() != address or p.dtype != torch.float32:
-                raise RuntimeError("QNetwork parameters are no longer views of its flat vector")
+        if not self.has_flat_parameters():
+            raise RuntimeError("QNetwork parameters are no longer views of its flat vector")
         return self.flat
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
