@@ -4,9 +4,11 @@ Both train on the same env (MemphisTrack-v0, random spawns) with the same settin
 network 7-64-64-3, replay 3000, learning starts 500, batch 128, gamma 0.97, one gradient step
 per env step, target sync every 500 steps, epsilon decayed linearly, one torch thread. The
 figure is env steps per second including the updates (and, for ours, the per-episode atomic
-checkpoint and CSV/TensorBoard logging). Usage:
+checkpoint and CSV/TensorBoard logging; SB3's excludes building the model). Ours uses its
+default update (`fast_update.py`); `--torch-update` adds a run with the torch reference
+update (autograd + torch's Adam) per round. Usage:
 
-    python scripts/bench_train.py [--steps 20000] [--rounds 3]
+    python scripts/bench_train.py [--steps 20000] [--rounds 3] [--torch-update]
 
 Each round runs both, in alternating order; the ratio is taken per round (the machine may be
 shared, so absolute rates drift) and reported as median and range over the rounds.
@@ -15,6 +17,7 @@ shared, so absolute rates drift) and reported as median and range over the round
 from __future__ import annotations
 
 import argparse
+import functools
 import statistics
 import tempfile
 import time
@@ -24,9 +27,14 @@ import gymnasium as gym
 import torch
 
 
-def bench_ours(steps: int, seed: int) -> float:
-    from memphis_sumo.agents.algorithms import make_config
+def bench_ours(steps: int, seed: int, torch_update: bool = False) -> float:
+    """Our training loop's env steps/s; `torch_update`: with the torch reference update."""
+    import memphis_sumo.agents.train as train_module
+    from memphis_sumo.agents.algorithms import make_config, make_optimizer
     from memphis_sumo.agents.train import TrainConfig, train
+
+    # the loop calls make_optimizer(net, lr); a torch Adam makes `update` take the torch path
+    train_module.make_optimizer = functools.partial(make_optimizer, fast=not torch_update)
 
     config = TrainConfig(
         agent=make_config(
@@ -53,6 +61,7 @@ def bench_ours(steps: int, seed: int) -> float:
             progress_bar=False,
         )
         elapsed = time.perf_counter() - start
+    train_module.make_optimizer = make_optimizer
     return result.global_step / elapsed
 
 
@@ -90,6 +99,11 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=20_000, help="env steps per measurement")
     parser.add_argument("--rounds", type=int, default=3, help="rounds (one run of each per round)")
+    parser.add_argument(
+        "--torch-update",
+        action="store_true",
+        help="also run ours with the torch reference update (autograd + torch Adam)",
+    )
     args = parser.parse_args()
     torch.set_num_threads(1)
     import memphis_sumo  # noqa: F401  (registers the env)
@@ -97,7 +111,9 @@ def main() -> None:
     gym.make("MemphisTrack-v0").close()  # build/cache the track and compile kernels first
     bench_ours(600, seed=0)  # warm-up: numba kernels compiled or loaded from cache, imports done
     bench_sb3(600, seed=0)
-    ours, sb3, ratios = [], [], []
+    if args.torch_update:
+        bench_ours(600, seed=0, torch_update=True)
+    ours, sb3, ratios, ref = [], [], [], []
     for r in range(args.rounds):
         # alternate which runs first, so a load change on the shared machine hits both alike
         if r % 2 == 0:
@@ -109,7 +125,11 @@ def main() -> None:
         ours.append(a)
         sb3.append(b)
         ratios.append(a / b)
-        print(f"round {r}: ours {a:7.0f} steps/s   SB3 DQN {b:7.0f} steps/s   ratio {a / b:.2f}x")
+        line = f"round {r}: ours {a:7.0f} steps/s   SB3 DQN {b:7.0f} steps/s   ratio {a / b:.2f}x"
+        if args.torch_update:
+            ref.append(bench_ours(args.steps, seed=r, torch_update=True))
+            line += f"   ours with the torch update {ref[-1]:7.0f} steps/s"
+        print(line, flush=True)
 
     def spread(values: list[float], fmt: str) -> str:
         return (
@@ -119,6 +139,8 @@ def main() -> None:
 
     print(f"ours     env steps/s (incl. updates): {spread(ours, '.0f')}")
     print(f"SB3 DQN  env steps/s (incl. updates): {spread(sb3, '.0f')}")
+    if ref:
+        print(f"ours, torch update (reference):       {spread(ref, '.0f')}")
     print(
         f"ratio ours / SB3 per round: {spread(ratios, '.2f')}  ({args.rounds} rounds of "
         f"{args.steps} steps, batch 128, train every step, torch threads 1)"

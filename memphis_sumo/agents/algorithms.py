@@ -299,9 +299,9 @@ def _fast_path_arrays(
         and optimizer.fast_step_supported()
     ):
         return None
+    if not (online.has_flat_parameters() and target.has_flat_parameters()):  # type: ignore[operator]
+        return None  # e.g. after net.double()
     try:  # .numpy() refuses tensors that need grad or live off the CPU
-        online.flat_parameters()  # type: ignore[operator]  (raises if a parameter was rebound)
-        target.flat_parameters()  # type: ignore[operator]
         arrays = (
             batch.obs.numpy(),
             batch.actions.numpy(),

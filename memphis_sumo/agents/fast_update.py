@@ -269,8 +269,9 @@ def _layer_views(flat: np.ndarray, sizes: list[int]) -> list[tuple[np.ndarray, n
 
 
 def numpy_layers(net: QNetwork) -> list[tuple[np.ndarray, np.ndarray]]:
-    """`net`'s layers as numpy views of its flat parameters (cached on the net)."""
-    flat = net.flat_parameters()
+    """`net`'s layers as numpy views of its flat parameters (cached on the net; the caller
+    checks `net.has_flat_parameters()`)."""
+    flat = net.flat
     cached = getattr(net, "_numpy_layers", None)
     if cached is None or cached[0] is not flat:
         sizes = [net.obs_size, *net.hidden_sizes, net.n_actions]
@@ -326,6 +327,8 @@ def fast_update(
     max_grad_norm: float,
 ) -> float:
     """`algorithms.torch_update`'s step on numpy arrays (float32, actions int64); the loss."""
+    if not (online.has_flat_parameters() and target.has_flat_parameters()):
+        raise RuntimeError("fast_update: a QNetwork's parameters are no longer its flat vector")
     threads = _SET_BLAS_THREADS(1) if _SET_BLAS_THREADS is not None else None
     try:
         group = optimizer.param_groups[0]
@@ -363,7 +366,7 @@ def fast_update(
         beta1, beta2 = group["betas"]
         exp_avg, exp_avg_sq, steps = optimizer._views
         _clip_and_adam(
-            online.flat.numpy(),
+            online.flat.numpy(),  # the parameters' memory (checked above)
             work.grad,
             exp_avg,
             exp_avg_sq,

@@ -57,9 +57,10 @@ class QNetwork(nn.Module):
 
     def has_flat_parameters(self) -> bool:
         """Whether the parameters are still views of `flat` (see `flat_parameters`)."""
-        return all(
-            p.data_ptr() == address and p.dtype == torch.float32 for p, address in self._flat_views
-        )
+        for p, address in self._flat_views:  # a loop: called on every update
+            if p.data_ptr() != address or p.dtype != torch.float32:
+                return False
+        return True
 
     def flat_parameters(self) -> torch.Tensor:
         """All weights and biases as one float32 vector (W1, b1, W2, b2, ... in torch's order).
