@@ -195,7 +195,8 @@ def test_circuit_that_cannot_be_closed(tmp_path):
     )
     net = read_net(tmp_path / "n.net.xml")
     with pytest.raises(
-        UserError, match=r"cannot be closed: no route from via point x,y 300\.0,0\.0"
+        UserError,
+        match=r"cannot pass via point x,y 300\.0,0\.0: edge 'bc' is a dead end: no connection",
     ):
         build_circuit(net, "oneway", via_xy=[(100.0, 0.0), (300.0, 0.0)])
     with pytest.raises(UserError, match="cannot be closed: no route from edge 'bc' to edge 'ab'"):

@@ -38,7 +38,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         metavar="NAME",
         help="circuit name: looked up in the [[circuit]] tables of --circuits-file unless "
         "--via/--via-xy/--edges define it; 'none' for no circuit (network mode only) "
-        "(default: %(default)s)",
+        "(default: %(default)s; with --via/--via-xy/--edges <net>-<kind>-<digest>, e.g. "
+        "spreewaldring-edges-1a2b3c4d)",
     )
     p.add_argument(
         "--circuits-file",

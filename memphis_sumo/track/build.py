@@ -7,6 +7,7 @@ sha256, the circuit definition and the raster settings, and an up-to-date direct
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import logging
@@ -20,7 +21,7 @@ import numpy as np
 
 from memphis_sumo import paths
 from memphis_sumo.errors import UserError
-from memphis_sumo.track.circuit import Circuit, build_circuit
+from memphis_sumo.track.circuit import Circuit, build_circuit, custom_circuit_name
 from memphis_sumo.track.geo import GeoReference, GeoTransform
 from memphis_sumo.track.raster import DEFAULT_MAX_PIXELS, check_resolution
 
@@ -231,6 +232,9 @@ def rasterise(
     started = time.perf_counter()
     with tqdm(total=5, desc="rasterise", unit="stage", disable=not progress, leave=False) as bar:
         net_file, approximate = _net_file(config)
+        if config.circuit == RasteriseConfig.circuit:  # the default name: say what it is
+            custom = custom_circuit_name(net_file, config.via, config.via_xy, config.edges)
+            config = dataclasses.replace(config, circuit=custom or config.circuit)
         definition = circuit_definition(config)
         net = read_net(net_file)
         bar.update()

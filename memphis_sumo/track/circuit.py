@@ -2,8 +2,10 @@
 
 A circuit is given as via points (lat/lon or SUMO x/y) or as an edge list; gaps between them
 and the closing leg back to the start are filled with shortest paths over passenger edges
-(no U-turns). Each via point may snap to any edge within a few metres of the nearest one; the
-combination giving the shortest closed loop wins, so via points at junctions work.
+(no U-turns: the connections SUMO marks as turnarounds). Each via point may snap to any edge
+within a few metres of the nearest one or to the other direction of its street; the combination
+giving the shortest closed loop that drives no edge twice wins, so via points at junctions and
+on two-way streets work, and via points are visited in the given order in one lap.
 
 Centreline choice: the centre of the drivable corridor. On a two-way street (an edge whose
 reverse edge lies alongside) that is the road's centre between both directions; on a one-way
@@ -15,11 +17,16 @@ space on each side, enough for a 1.8 m wide car.
 
 from __future__ import annotations
 
+import collections
+import hashlib
 import heapq
+import itertools
+import json
 import logging
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numba
@@ -186,6 +193,15 @@ class Circuit:
 
 
 # --- routing ------------------------------------------------------------------------------
+#
+# Our own Dijkstra over the edge graph rather than sumolib's `Net.getShortestPath(vClass=...)`:
+# sumolib follows every allowed connection, turnarounds included (its reversalPenalty only
+# applies to bidi edges), and a circuit must make no U-turns; our graph drops the connections
+# SUMO marks dir="t" (`NetData.turnarounds`) and keeps only edges passenger cars may use, which
+# is what sumolib's vClass filter would do. One tree per via-point candidate also serves every
+# leg starting there.
+
+VIA_SEARCH_MAX_COMBINATIONS = 20_000  # direction choices tried when the shortest loop repeats
 
 
 def _successors(net: NetData) -> dict[str, set[str]]:
@@ -235,8 +251,24 @@ def _label(point: tuple[float, float], lonlat: bool) -> str:
     )
 
 
+def dead_end_reason(net: NetData, succ: dict[str, set[str]], edge_id: str) -> str | None:
+    """Why no circuit can leave `edge_id` (None if one can): only a U-turn, or nothing at all."""
+    if succ.get(edge_id):
+        return None
+    if any(a == edge_id for a, _ in net.turnarounds):
+        return f"edge {edge_id!r} is a dead end: only a U-turn leaves it (circuits make none)"
+    return f"edge {edge_id!r} is a dead end: no connection leaves it"
+
+
+def _no_route(net: NetData, succ: dict[str, set[str]], a: str, what: str) -> UserError:
+    reason = dead_end_reason(net, succ, a)
+    return UserError(f"circuit cannot be closed: {what}" + (f" ({reason})" if reason else ""))
+
+
 def snap_candidates(net: NetData, x_m: float, y_m: float, label: str) -> list[str]:
-    """Road edges near (x, y): all within VIA_SNAP_TOLERANCE_M of the nearest one."""
+    """Road edges near (x, y): all within VIA_SNAP_TOLERANCE_M of the nearest one, and the
+    opposite direction of each (on a two-way street either direction passes the point; the
+    routing picks the one that visits the via points in order in one lap)."""
     import shapely
 
     roads = net.road_edges()
@@ -254,17 +286,39 @@ def snap_candidates(net: NetData, x_m: float, y_m: float, label: str) -> list[st
             f"(at most {VIA_MAX_DISTANCE_M:.0f} m allowed)"
         )
     order = np.argsort(dist)
-    return [roads[i].id for i in order if dist[i] <= nearest + VIA_SNAP_TOLERANCE_M][:12]
+    near = [roads[i].id for i in order if dist[i] <= nearest + VIA_SNAP_TOLERANCE_M][:12]
+    reverse = reverse_edges(net)
+    index = {e.id: i for i, e in enumerate(roads)}
+    out = list(near)
+    for e in near:
+        rev = reverse.get(e)
+        # the opposite direction of the same street: no farther than the road is wide
+        width = sum(lane.width_m for lane in net.edges[e].lanes)
+        if rev is not None and rev not in out and rev in index:
+            width += sum(lane.width_m for lane in net.edges[rev].lanes)
+            if dist[index[rev]] <= nearest + VIA_SNAP_TOLERANCE_M + width:
+                out.append(rev)
+    return out
 
 
 def route_via(
     net: NetData, points_xy: Sequence[tuple[float, float]], labels: Sequence[str]
 ) -> list[str]:
-    """The shortest closed edge loop visiting the via points in order."""
+    """The shortest closed edge loop visiting the via points in order, once: no street twice.
+
+    Each via point may be passed in either direction of its street; the shortest choice wins
+    unless it drives some street twice, in either direction (via points given out of driving
+    order on a one-way ring need a second lap), then the shortest choice that does not; if
+    none exists, a UserError says so.
+    """
     if len(points_xy) < 2:
         raise UserError("circuit: need at least 2 via points to form a loop")
     succ = _successors(net)
     cands = [snap_candidates(net, x, y, lab) for (x, y), lab in zip(points_xy, labels, strict=True)]
+    for cs, lab in zip(cands, labels, strict=True):
+        reasons = [dead_end_reason(net, succ, c) for c in cs]
+        if all(reasons):
+            raise UserError(f"circuit cannot pass via point {lab}: {reasons[0]}")
     trees = {c: _dijkstra(net, succ, c) for cs in cands for c in cs}
 
     def cost(a: str, b: str) -> float:
@@ -276,9 +330,59 @@ def route_via(
         if all(cost(a, b) == math.inf for a in cands[i] for b in cands[j]):
             raise UserError(
                 f"circuit cannot be closed: no route from via point {labels[i]} "
-                f"to via point {labels[j]}"
+                f"to via point {labels[j]} over passenger edges without U-turns"
             )
+    choice, total = _shortest_choice(cands, cost)
+    if choice is None:
+        raise UserError(
+            f"circuit cannot be closed through via points {', '.join(labels)} "
+            "(no loop over passenger edges without U-turns)"
+        )
+    reverse = reverse_edges(net)
+    loop = _join_legs(choice, trees)
+    if _repeats(net, loop, reverse) == (1, 1):
+        return loop
+    combos = math.prod(len(c) for c in cands)
+    fallback = loop if _repeats(net, loop, reverse)[0] == 1 else None
+    if combos <= VIA_SEARCH_MAX_COMBINATIONS:
+        ranked = sorted(
+            (sum(cost(ch[i], ch[(i + 1) % k]) for i in range(k)), ch)
+            for ch in itertools.product(*cands)
+        )
+        for c, ch in ranked:
+            if c == math.inf:
+                break
+            candidate = _join_legs(ch, trees)
+            edges_twice, streets_twice = _repeats(net, candidate, reverse)
+            if (edges_twice, streets_twice) == (1, 1):
+                return candidate
+            if edges_twice == 1 and fallback is None:
+                fallback = candidate
+    if fallback is not None:  # drives a two-way street both ways (out and back): allowed
+        return fallback
+    laps = _repeats(net, loop, reverse)[0]
+    raise UserError(
+        f"circuit through via points {', '.join(labels)}: visiting them in this order drives "
+        f"some streets {laps} times ({total:.0f} m, {laps} laps); a circuit passes each street "
+        "once; give the via points in driving order"
+    )
+
+
+def _repeats(net: NetData, loop: Sequence[str], reverse: dict[str, str]) -> tuple[int, int]:
+    """How often the loop drives its most driven edge, and its most driven street (an edge
+    or its reverse sharing its centreline: an undivided two-way street)."""
+    edges = collections.Counter(loop)
+    streets = collections.Counter(
+        min(e, reverse[e]) if e in reverse and _shares_centre(net, e, reverse[e]) else e
+        for e in loop
+    )
+    return max(edges.values()), max(streets.values())
+
+
+def _shortest_choice(cands: Sequence[Sequence[str]], cost) -> tuple[list[str] | None, float]:
+    """One candidate edge per via point minimising the closed loop's length (exact DP)."""
     best_total, best_choice = math.inf, None
+    k = len(cands)
     for start in cands[0]:
         layer = {start: (0.0, [start])}
         for i in range(1, k):
@@ -295,12 +399,7 @@ def route_via(
             total = c + cost(a, start)
             if total < best_total:
                 best_total, best_choice = total, ch
-    if best_choice is None:
-        raise UserError(
-            f"circuit cannot be closed through via points {', '.join(labels)} "
-            "(no loop over passenger edges without U-turns)"
-        )
-    return _join_legs(best_choice, trees)
+    return best_choice, best_total
 
 
 def _join_legs(stops: Sequence[str], trees: dict[str, tuple[dict, dict]]) -> list[str]:
@@ -333,7 +432,7 @@ def route_edges(net: NetData, edges: Sequence[str]) -> list[str]:
     for i, a in enumerate(stops):
         b = stops[(i + 1) % len(stops)]
         if a != b and b not in trees[a][0]:
-            raise UserError(f"circuit cannot be closed: no route from edge {a!r} to edge {b!r}")
+            raise _no_route(net, succ, a, f"no route from edge {a!r} to edge {b!r}")
     if len(stops) == 1:
         raise UserError("circuit: give at least 2 edges to form a loop")
     return _join_legs(stops, trees)
@@ -368,14 +467,18 @@ def edge_centreline(net: NetData, edge_id: str, reverse: dict[str, str]) -> np.n
     w0 = lanes[0].width_m
     offset = total_w / 2.0 - w0 / 2.0
     rev = reverse.get(edge_id)
-    if rev is not None:
-        rev_lanes = net.edges[rev].lanes
-        left = offset_polyline(lanes[-1].shape_m, lanes[-1].width_m / 2.0)
-        rev_left = offset_polyline(rev_lanes[-1].shape_m, rev_lanes[-1].width_m / 2.0)
-        mid = left[len(left) // 2] if len(left) > 2 else left.mean(axis=0)
-        if _point_polyline_distance(mid, rev_left) < 1.0:
-            offset = (total_w + sum(lane.width_m for lane in rev_lanes)) / 2.0 - w0 / 2.0
+    if rev is not None and _shares_centre(net, edge_id, rev):
+        offset = (total_w + sum(lane.width_m for lane in net.edges[rev].lanes)) / 2.0 - w0 / 2.0
     return offset_polyline(lanes[0].shape_m, offset)
+
+
+def _shares_centre(net: NetData, edge_id: str, rev: str) -> bool:
+    """The reverse edge's left border runs along this edge's (within 1 m): one undivided road."""
+    lane, rev_lane = net.edges[edge_id].lanes[-1], net.edges[rev].lanes[-1]
+    left = offset_polyline(lane.shape_m, lane.width_m / 2.0)
+    rev_left = offset_polyline(rev_lane.shape_m, rev_lane.width_m / 2.0)
+    mid = left[len(left) // 2] if len(left) > 2 else left.mean(axis=0)
+    return _point_polyline_distance(mid, rev_left) < 1.0
 
 
 def _through_junctions(
@@ -401,6 +504,22 @@ def _point_polyline_distance(p: np.ndarray, line: np.ndarray) -> float:
     t = np.clip(((p - a) * d).sum(axis=1) / np.maximum((d**2).sum(axis=1), 1e-300), 0.0, 1.0)
     q = a + t[:, None] * d
     return float(np.hypot(*(q - p).T).min())
+
+
+def custom_circuit_name(
+    net_file: Path,
+    via: Sequence[Sequence[float]] | None = None,
+    via_xy: Sequence[Sequence[float]] | None = None,
+    edges: Sequence[str] | None = None,
+) -> str | None:
+    """A name for a circuit given by via points or edges: `<net>-<kind>-<digest>`, e.g.
+    `spreewaldring-edges-1a2b3c4d` (None when none is given). Same points, same name."""
+    for kind, value in (("via", via), ("via_xy", via_xy), ("edges", edges)):
+        if value is not None:
+            text = json.dumps([list(v) if not isinstance(v, str) else v for v in value])
+            digest = hashlib.sha256(text.encode()).hexdigest()[:8]
+            return f"{Path(net_file).name.split('.')[0]}-{kind.replace('_', '')}-{digest}"
+    return None
 
 
 def build_circuit(

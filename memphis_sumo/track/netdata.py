@@ -1,7 +1,9 @@
 """Read the parts of a SUMO .net.xml the rasteriser and circuits need (lanes, junctions, links).
 
 A direct ElementTree pass rather than sumolib.net.readNet: it is several times faster on big
-nets, needs no pyproj, and keeps what we need as plain numpy arrays.
+nets, needs no pyproj, and keeps what we need as plain numpy arrays. Connection directions are
+SUMO's own `dir` codes (sumolib's `Connection.getDirection()`), so turnarounds are the ones
+netconvert marked, not guessed from junction ids.
 """
 
 from __future__ import annotations
@@ -9,6 +11,7 @@ from __future__ import annotations
 import hashlib
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
+from functools import cached_property
 from pathlib import Path
 
 import numpy as np
@@ -65,6 +68,7 @@ class Connection:
     from_lane: int
     to_lane: int
     via: str  # internal lane id, "" for none
+    direction: str = ""  # SUMO's dir: s, l, r, L, R, t (turnaround), T; sumolib LINKDIR_*
 
 
 @dataclass(frozen=True)
@@ -79,6 +83,14 @@ class NetData:
     def lane(self, lane_id: str) -> Lane:
         edge_id, _, index = lane_id.rpartition("_")
         return self.edges[edge_id].lanes[int(index)]
+
+    @cached_property
+    def turnarounds(self) -> frozenset[tuple[str, str]]:
+        """(from_edge, to_edge) pairs joined by a connection SUMO marks as a turnaround."""
+        from sumolib.net.connection import Connection as SumoConnection
+
+        turn = SumoConnection.LINKDIR_TURN
+        return frozenset((c.from_edge, c.to_edge) for c in self.connections if c.direction == turn)
 
     def road_edges(self) -> list[Edge]:
         """Normal (non-internal) edges passenger cars may drive on."""
@@ -175,6 +187,7 @@ def read_net(path: Path) -> NetData:
             from_lane=int(el.get("fromLane", 0)),
             to_lane=int(el.get("toLane", 0)),
             via=el.get("via", ""),
+            direction=el.get("dir", ""),
         )
         for el in root.iter("connection")
     )

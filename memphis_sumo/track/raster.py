@@ -31,16 +31,34 @@ LANE_OVERLAP_M = 0.01
 
 
 def reverse_edges(net: NetData) -> dict[str, str]:
-    """For each normal passenger edge, the edge running the opposite way between the same nodes."""
+    """For each normal passenger edge, the edge running the opposite way between the same nodes
+    alongside it (the other direction of the street). Not just any edge between the same nodes
+    backwards: a ring road split into two edges has both halves between the same junctions."""
     by_nodes: dict[tuple[str, str], list[str]] = {}
     for edge in net.road_edges():
         by_nodes.setdefault((edge.from_node, edge.to_node), []).append(edge.id)
     out: dict[str, str] = {}
     for edge in net.road_edges():
-        candidates = by_nodes.get((edge.to_node, edge.from_node), [])
+        candidates = [
+            c
+            for c in by_nodes.get((edge.to_node, edge.from_node), [])
+            if _alongside(net, edge.id, c)
+        ]
         if candidates:
             out[edge.id] = min(candidates, key=lambda c: _shape_gap(net, edge.id, c))
     return out
+
+
+def _alongside(net: NetData, a: str, b: str) -> bool:
+    """b's lanes run next to a's: a's leftmost lane's middle vertex lies within both roads'
+    width (plus 2 m for a median) of b's leftmost lane."""
+    import shapely
+
+    pa = net.edges[a].lanes[-1].shape_m
+    pb = net.edges[b].lanes[-1].shape_m
+    width = sum(lane.width_m for e in (a, b) for lane in net.edges[e].lanes)
+    mid = shapely.points(*pa[len(pa) // 2]) if len(pa) > 2 else shapely.points(*pa.mean(axis=0))
+    return float(shapely.distance(mid, shapely.linestrings(pb))) <= width + 2.0
 
 
 def _shape_gap(net: NetData, a: str, b: str) -> float:
@@ -50,8 +68,10 @@ def _shape_gap(net: NetData, a: str, b: str) -> float:
 
 
 def _is_uturn(net: NetData, a: str, b: str) -> bool:
-    ea, eb = net.edges[a], net.edges[b]
-    return ea.from_node == eb.to_node and ea.to_node == eb.from_node
+    """Edge a -> b is a U-turn: SUMO marks their connection as a turnaround (dir="t"). Not a
+    comparison of junction ids: a ring split into two edges between the same two junctions
+    runs a -> b straight on."""
+    return (a, b) in net.turnarounds
 
 
 def internal_lanes_between(net: NetData, a: str, b: str) -> list[Lane]:
@@ -203,6 +223,106 @@ def fill_polygons(mask, cols, rows, ring_offsets, poly_offsets):  # pragma: no c
                     mask[row, col] = True
 
 
+# Enclosed non-drivable areas up to this size are seams between lane polygons (pixel centres
+# falling between a lane's buffer and a junction outline at a bend), not kerbs: a traffic
+# island or a block is far larger than this, which is smaller than half a car's footprint.
+MAX_HOLE_M2 = 4.0
+
+
+@numba.njit(cache=True)
+def label_holes(mask):  # pragma: no cover - numba
+    """Label the non-drivable areas not connected to the raster's border (8-connected).
+
+    Returns `(labels, sizes)`: labels[r, c] = k >= 1 for a pixel of enclosed area k (0 for
+    drivable pixels and for non-drivable ones connected to the border), sizes[k] its pixel
+    count (sizes[0] = 0). Two raster passes with union-find (one array, flat pixel indices).
+    """
+    h, w = mask.shape
+    parent = np.full(h * w, -1, np.int32)  # -1: drivable
+    for r in range(h):
+        for c in range(w):
+            if mask[r, c]:
+                continue
+            i = r * w + c
+            parent[i] = i
+            if c > 0 and parent[i - 1] >= 0:
+                _union(parent, i, i - 1)
+            if r > 0:
+                for cc in range(max(c - 1, 0), min(c + 2, w)):
+                    j = i - w + cc - c
+                    if parent[j] >= 0:
+                        _union(parent, i, j)
+    outside = np.zeros(h * w, np.bool_)
+    for r in range(h):
+        for c in (0, w - 1):
+            if parent[r * w + c] >= 0:
+                outside[_find(parent, r * w + c)] = True
+    for c in range(w):
+        for r in (0, h - 1):
+            if parent[r * w + c] >= 0:
+                outside[_find(parent, r * w + c)] = True
+    labels = np.zeros((h, w), np.int32)
+    ids = np.zeros(h * w, np.int32)  # root -> label
+    n = 0
+    for r in range(h):
+        for c in range(w):
+            i = r * w + c
+            if parent[i] < 0:
+                continue
+            root = _find(parent, i)
+            if outside[root]:
+                continue
+            if ids[root] == 0:
+                n += 1
+                ids[root] = n
+            labels[r, c] = ids[root]
+    sizes = np.zeros(n + 1, np.int64)
+    for r in range(h):
+        for c in range(w):
+            sizes[labels[r, c]] += 1
+    sizes[0] = 0
+    return labels, sizes
+
+
+@numba.njit(cache=True, inline="always")
+def _find(parent, i):  # pragma: no cover - numba
+    root = i
+    while parent[root] != root:
+        root = parent[root]
+    while parent[i] != root:  # path compression
+        nxt = parent[i]
+        parent[i] = root
+        i = nxt
+    return root
+
+
+@numba.njit(cache=True, inline="always")
+def _union(parent, a, b):  # pragma: no cover - numba
+    ra = _find(parent, a)
+    rb = _find(parent, b)
+    if ra != rb:
+        if ra < rb:
+            parent[rb] = ra
+        else:
+            parent[ra] = rb
+
+
+def small_holes(mask: np.ndarray, max_area_px: float) -> tuple[np.ndarray, np.ndarray]:
+    """The enclosed non-drivable areas of at most `max_area_px` pixels: (labels, their ids)."""
+    labels, sizes = label_holes(np.ascontiguousarray(mask, dtype=np.bool_))
+    ids = np.flatnonzero((sizes > 0) & (sizes <= max_area_px))
+    return labels, ids
+
+
+def fill_small_holes(mask: np.ndarray, m_per_px: float, max_hole_m2: float = MAX_HOLE_M2) -> int:
+    """Make enclosed non-drivable areas up to `max_hole_m2` drivable, in place; returns how
+    many there were. Larger enclosed areas (blocks, islands, the inside of the loop) stay."""
+    labels, ids = small_holes(mask, max_hole_m2 / (m_per_px * m_per_px))
+    if len(ids):
+        mask[np.isin(labels, ids)] = True
+    return len(ids)
+
+
 def check_resolution(m_per_px: float) -> None:
     if not (isinstance(m_per_px, (int, float)) and math.isfinite(m_per_px) and m_per_px > 0):
         raise UserError(f"resolution {m_per_px!r} m/px: expected a number > 0")
@@ -236,8 +356,10 @@ def rasterise_parts(
     margin_m: float = 10.0,
     max_pixels: int = DEFAULT_MAX_PIXELS,
     transform: GeoTransform | None = None,
+    max_hole_m2: float = MAX_HOLE_M2,
 ) -> tuple[np.ndarray, GeoTransform]:
-    """Draw lanes + junction outlines into a new mask (transform from their bounds if None)."""
+    """Draw lanes + junction outlines into a new mask (transform from their bounds if None),
+    then fill the seams: enclosed non-drivable areas up to `max_hole_m2` (0: keep them)."""
     check_resolution(m_per_px)
     polys = polygons_of(lanes, outlines)
     if len(polys) == 0:
@@ -250,6 +372,10 @@ def rasterise_parts(
     fill_polygons(
         mask, np.ascontiguousarray(cols), np.ascontiguousarray(rows), ring_offsets, poly_offsets
     )
+    if max_hole_m2 > 0:
+        filled = fill_small_holes(mask, transform.m_per_px, max_hole_m2)
+        if filled:
+            log.info("filled %d enclosed holes of at most %g m2 in the road", filled, max_hole_m2)
     return mask, transform
 
 
@@ -259,6 +385,7 @@ def rasterise_net(
     edges: Sequence[str] | None = None,
     margin_m: float = 10.0,
     max_pixels: int = DEFAULT_MAX_PIXELS,
+    max_hole_m2: float = MAX_HOLE_M2,
 ) -> tuple[np.ndarray, GeoTransform]:
     """Rasterise a SUMO net: `edges=None` the whole drivable network, else that circuit corridor.
 
@@ -270,4 +397,4 @@ def rasterise_net(
     log.debug(
         "rasterising %d lanes and %d junctions at %g m/px", len(lanes), len(outlines), m_per_px
     )
-    return rasterise_parts(lanes, outlines, m_per_px, margin_m, max_pixels)
+    return rasterise_parts(lanes, outlines, m_per_px, margin_m, max_pixels, None, max_hole_m2)
