@@ -68,10 +68,11 @@ def spreewaldring_ring(out: Path) -> Path:
 
 
 def spreewaldring_two_way(out: Path) -> Path:
-    """The raceway as a two-way road: every edge gets a reverse edge `-<id>` (SUMO's naming)."""
+    """The outer loop as a two-way ring road: every edge gets a reverse edge `-<id>` (SUMO's
+    naming), lanes right of the centreline both ways."""
     net = out / "spreewaldring_2way.net.xml"
     if not net.is_file():
-        src = spreewaldring(out)
+        src = spreewaldring_ring(out)
         _run(
             "netconvert",
             ["-s", src.name, "--plain-output-prefix", "plain2", "--no-internal-links"],

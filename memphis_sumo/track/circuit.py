@@ -301,15 +301,40 @@ def snap_candidates(net: NetData, x_m: float, y_m: float, label: str) -> list[st
     return out
 
 
+def _position_on(net: NetData, edge_id: str, x_m: float, y_m: float) -> float:
+    """Arc length (m) along the edge's first lane of the point's projection."""
+    import shapely
+
+    line = shapely.linestrings(net.edges[edge_id].lanes[0].shape_m)
+    return float(shapely.line_locate_point(line, shapely.points(x_m, y_m)))
+
+
+def _cycle(
+    net: NetData, succ: dict[str, set[str]], trees: dict[str, tuple[dict, dict]], edge_id: str
+) -> tuple[float, list[str]]:
+    """The shortest way round from the end of `edge_id` back onto it: (cost, edges after it,
+    ending with it), or (inf, [])."""
+    dist, prev = trees[edge_id]
+    best, via = math.inf, None
+    for p, d in dist.items():
+        if edge_id in succ.get(p, ()) and d + net.edges[edge_id].length_m < best:
+            best, via = d + net.edges[edge_id].length_m, p
+    if via is None:
+        return math.inf, []
+    return best, [*_path(prev, edge_id, via)[1:], edge_id]
+
+
 def route_via(
     net: NetData, points_xy: Sequence[tuple[float, float]], labels: Sequence[str]
 ) -> list[str]:
-    """The shortest closed edge loop visiting the via points in order, once: no street twice.
+    """The shortest closed edge loop visiting the via points in order, once.
 
-    Each via point may be passed in either direction of its street; the shortest choice wins
-    unless it drives some street twice, in either direction (via points given out of driving
-    order on a one-way ring need a second lap), then the shortest choice that does not; if
-    none exists, a UserError says so.
+    Each via point may be passed in either direction of its street. Via points on one edge
+    are passed in the order they lie along it; one lying behind the previous needs the way
+    round. The shortest choice wins unless it drives some edge twice (via points given out of
+    driving order on a one-way ring need a second lap) or a two-way street both ways; then
+    the shortest choice that does not (an out-and-back on a two-way street only if nothing
+    else exists); a loop that must drive an edge twice is a UserError saying so.
     """
     if len(points_xy) < 2:
         raise UserError("circuit: need at least 2 via points to form a loop")
@@ -319,15 +344,45 @@ def route_via(
         reasons = [dead_end_reason(net, succ, c) for c in cs]
         if all(reasons):
             raise UserError(f"circuit cannot pass via point {lab}: {reasons[0]}")
+    pos = [
+        {c: _position_on(net, c, x, y) for c in cs}
+        for cs, (x, y) in zip(cands, points_xy, strict=True)
+    ]
     trees = {c: _dijkstra(net, succ, c) for cs in cands for c in cs}
+    cycles: dict[str, tuple[float, list[str]]] = {}
 
-    def cost(a: str, b: str) -> float:
-        return 0.0 if a == b else trees[a][0].get(b, math.inf)
+    def leg(i: int, a: str, j: int, b: str) -> tuple[float, list[str] | None]:
+        """Cost and edges (after a, up to b) of the leg from via point i on a to j on b."""
+        if a == b and pos[j][b] >= pos[i][a] - 1e-6:
+            return 0.0, []
+        if a == b:
+            if a not in cycles:
+                cycles[a] = _cycle(net, succ, trees, a)
+            c, path = cycles[a]
+            return c, (path if path else None)
+        d = trees[a][0].get(b, math.inf)
+        return d, (_path(trees[a][1], a, b)[1:] if d < math.inf else None)
+
+    def cost(i: int, a: str, j: int, b: str) -> float:
+        if a == b or b in trees[a][0]:
+            return leg(i, a, j, b)[0]
+        return math.inf
+
+    def join(choice: Sequence[str]) -> list[str]:
+        edges = [choice[0]]
+        for i in range(len(choice)):
+            j = (i + 1) % len(choice)
+            edges.extend(leg(i, choice[i], j, choice[j])[1] or [])
+        if len(edges) > 1 and edges[-1] == edges[0]:
+            edges.pop()
+        if len(edges) < 2:
+            raise UserError("circuit: the via points collapse onto a single edge; spread them out")
+        return edges
 
     k = len(cands)
     for i in range(k):
         j = (i + 1) % k
-        if all(cost(a, b) == math.inf for a in cands[i] for b in cands[j]):
+        if all(cost(i, a, j, b) == math.inf for a in cands[i] for b in cands[j]):
             raise UserError(
                 f"circuit cannot be closed: no route from via point {labels[i]} "
                 f"to via point {labels[j]} over passenger edges without U-turns"
@@ -339,20 +394,19 @@ def route_via(
             "(no loop over passenger edges without U-turns)"
         )
     reverse = reverse_edges(net)
-    loop = _join_legs(choice, trees)
+    loop = join(choice)
     if _repeats(net, loop, reverse) == (1, 1):
         return loop
-    combos = math.prod(len(c) for c in cands)
     fallback = loop if _repeats(net, loop, reverse)[0] == 1 else None
-    if combos <= VIA_SEARCH_MAX_COMBINATIONS:
+    if math.prod(len(c) for c in cands) <= VIA_SEARCH_MAX_COMBINATIONS:
         ranked = sorted(
-            (sum(cost(ch[i], ch[(i + 1) % k]) for i in range(k)), ch)
+            (sum(cost(i, ch[i], (i + 1) % k, ch[(i + 1) % k]) for i in range(k)), ch)
             for ch in itertools.product(*cands)
         )
         for c, ch in ranked:
             if c == math.inf:
                 break
-            candidate = _join_legs(ch, trees)
+            candidate = join(ch)
             edges_twice, streets_twice = _repeats(net, candidate, reverse)
             if (edges_twice, streets_twice) == (1, 1):
                 return candidate
@@ -362,9 +416,9 @@ def route_via(
         return fallback
     laps = _repeats(net, loop, reverse)[0]
     raise UserError(
-        f"circuit through via points {', '.join(labels)}: visiting them in this order drives "
-        f"some streets {laps} times ({total:.0f} m, {laps} laps); a circuit passes each street "
-        "once; give the via points in driving order"
+        f"circuit through via points {', '.join(labels)}: in this order they can only be "
+        f"visited by driving the same streets {laps} times ({total:.0f} m); a circuit passes "
+        "them once: give the via points in driving order"
     )
 
 
@@ -388,7 +442,7 @@ def _shortest_choice(cands: Sequence[Sequence[str]], cost) -> tuple[list[str] | 
         for i in range(1, k):
             nxt = {}
             for b in cands[i]:
-                opts = [(c + cost(a, b), ch) for a, (c, ch) in layer.items()]
+                opts = [(c + cost(i - 1, a, i, b), ch) for a, (c, ch) in layer.items()]
                 if not opts:
                     break
                 c, ch = min(opts, key=lambda o: o[0])
@@ -396,7 +450,7 @@ def _shortest_choice(cands: Sequence[Sequence[str]], cost) -> tuple[list[str] | 
                     nxt[b] = (c, [*ch, b])
             layer = nxt
         for a, (c, ch) in layer.items():
-            total = c + cost(a, start)
+            total = c + cost(k - 1, a, 0, start)
             if total < best_total:
                 best_total, best_choice = total, ch
     return best_choice, best_total
