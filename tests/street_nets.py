@@ -19,7 +19,7 @@ SPREEWALDRING_OSM = Path("tools") / "game" / "racing" / "spreewaldring.osm"
 A10KW_NET = Path("tools") / "game" / "A10KW" / "osm.net.xml"
 RACEWAY_TYPE = (
     '<types><type id="highway.raceway" numLanes="1" speed="27.78" priority="14" '
-    'oneway="false" width="6.0"/></types>'
+    'oneway="false" width="3.5"/></types>'
 )
 # the project's own netconvert options that matter for circuits (memphis_sumo.sumo.build)
 COMMON = ["--geometry.remove", "--junctions.corner-detail", "5", "--no-turnarounds.except-deadend"]

@@ -22,7 +22,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
             "into a boolean drivable mask, and route a closed circuit through it (via points "
             "or edges, completed with shortest paths). Writes mask.png, track.json (resolution, "
             "geo-transform, circuit centreline) and preview.png into the output directory. "
-            "An up-to-date output is reused unless --force is given."
+            "An up-to-date output is reused unless --force is given. Then checks the track: "
+            "no enclosed holes in the road, and a corridor wider than the car (1.8 m) plus "
+            "0.3 m each side all along the circuit, with a warning naming where it is not."
         ),
     )
     p.add_argument(
@@ -158,6 +160,10 @@ def run(args: argparse.Namespace) -> int:
             f"{len(track.circuit.edges)} edges"
         )
     print(f"drivable: {track.mask.mean() * 100:.1f}% of pixels")
+    from memphis_sumo.track.check import check_track
+
+    for line in check_track(track.mask, t, track.circuit, track.georef).lines():
+        print(line)
     if track.approximate:
         print("note: the embedded map is approximate (hand-digitised), not an OSM export")
     print(f"time: {seconds:.2f} s")
