@@ -113,3 +113,16 @@ def spider(out: Path, seed: int = 0) -> Path:
         args += ["--spider.space-radius", "80", "--spider.omit-center"]
         _run("netgenerate", [*args, "--seed", str(seed), *COMMON, "-o", net.name], out)
     return net
+
+
+def spreewaldring_access_road(out: Path) -> Path:
+    """spreewaldring.osm through the project's own netconvert options: the raceway is not for
+    passenger cars, so what is left is a two-way access road whose ends are dead ends (SUMO
+    leaves only a turnaround there)."""
+    from memphis_sumo.sumo.build import netconvert_argv
+
+    net = out / "spreewaldring_access.net.xml"
+    if not net.is_file():
+        argv = netconvert_argv(sumo_home() / SPREEWALDRING_OSM, net.name)
+        subprocess.run(argv, cwd=out, check=True, capture_output=True)
+    return net

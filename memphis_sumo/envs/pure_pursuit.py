@@ -1,8 +1,12 @@
 """A scripted driver for the track env: pure pursuit on the circuit centreline, discrete actions.
 
-It aims at the centreline point `lookahead_m` ahead of the car's projection and turns LEFT or
-RIGHT when the curvature pure pursuit asks for needs more than half the car's yaw rate. It shows
-that the env's defaults make the circuit drivable, and gives a baseline for the agents.
+It aims at the centreline point `lookahead_m` ahead of the car's projection and asks for the
+yaw rate pure pursuit gives. With the paper's steering it turns LEFT or RIGHT when that needs
+more than half the car's yaw rate. With "rate" steering (`steer_levels > 0`) it steps the
+car's yaw-rate level toward the wanted one (it mirrors the level: the env starts every
+episode at 0 and changes it only by its actions). It shows that a circuit is drivable with
+the env's settings (the feasibility test laps every circuit from 20 random spawns) and gives a
+baseline for the agents.
 """
 
 from __future__ import annotations
@@ -14,38 +18,88 @@ import numpy as np
 from memphis_sumo.envs.actions import LEFT, RIGHT, STRAIGHT
 from memphis_sumo.track.circuit import progress_kernel
 
+RATE_LOOKAHEAD_M = 9.0  # "rate" steering: aim farther ahead, the yaw rate takes steps to change
+
 
 class PurePursuit:
     """act(x_m, y_m, heading_rad) -> LEFT | RIGHT | STRAIGHT for a car of the given speed/yaw rate."""
 
     def __init__(
-        self, circuit, speed_mps: float, yaw_rate_deg_s: float, lookahead_m: float = 6.0
+        self,
+        circuit,
+        speed_mps: float,
+        yaw_rate_deg_s: float,
+        lookahead_m: float | None = None,
+        steer_levels: int = 0,
     ) -> None:
+        """`steer_levels` 0: the paper's steering; n > 0: "rate" steering with n levels a side.
+        `lookahead_m` None: 6 m for the paper's steering, RATE_LOOKAHEAD_M for "rate"."""
         self.circuit = circuit
         self.speed_mps = float(speed_mps)
         self.yaw_rate = math.radians(yaw_rate_deg_s)
+        self.steer_levels = int(steer_levels)
+        if lookahead_m is None:
+            lookahead_m = RATE_LOOKAHEAD_M if self.steer_levels > 0 else 6.0
         self.lookahead_m = float(lookahead_m)
         self._cx = np.ascontiguousarray(circuit.centreline_m[:, 0], dtype=np.float64)
         self._cy = np.ascontiguousarray(circuit.centreline_m[:, 1], dtype=np.float64)
         self._s = np.ascontiguousarray(circuit.s_m, dtype=np.float64)
         self._hint = -1
+        self._level = 0
+
+    @classmethod
+    def for_env(cls, env, lookahead_m: float | None = None) -> PurePursuit:
+        """The driver matching a MemphisTrackEnv's circuit, speed, yaw rate and steering."""
+        cfg = env.config
+        levels = cfg.steer_levels if cfg.steering == "rate" else 0
+        return cls(env.track.circuit, cfg.speed_mps, cfg.yaw_rate_deg_s, lookahead_m, levels)
 
     def reset(self) -> None:
         self._hint = -1
+        self._level = 0
 
-    def act(self, x_m: float, y_m: float, heading_rad: float) -> int:
+    def wanted_yaw_rate(self, x_m: float, y_m: float, heading_rad: float) -> float:
+        """Pure pursuit's yaw rate [rad/s] toward the aim point (positive = left)."""
         s, self._hint = progress_kernel(self._cx, self._cy, self._s, x_m, y_m, self._hint, 16)
         tx, ty, _ = self.circuit.pose_at(s + self.lookahead_m)
         alpha = math.atan2(ty - y_m, tx - x_m) - heading_rad
         alpha = math.atan2(math.sin(alpha), math.cos(alpha))
         dist = max(math.hypot(tx - x_m, ty - y_m), 1e-6)
-        wanted = self.speed_mps * 2.0 * math.sin(alpha) / dist  # yaw rate [rad/s]
-        if wanted > 0.5 * self.yaw_rate:
+        return self.speed_mps * 2.0 * math.sin(alpha) / dist
+
+    def act(self, x_m: float, y_m: float, heading_rad: float) -> int:
+        wanted = self.wanted_yaw_rate(x_m, y_m, heading_rad)
+        if self.steer_levels <= 0:
+            if wanted > 0.5 * self.yaw_rate:
+                return LEFT
+            if wanted < -0.5 * self.yaw_rate:
+                return RIGHT
+            return STRAIGHT
+        n = self.steer_levels
+        target = min(max(round(wanted / self.yaw_rate * n), -n), n)
+        if target > self._level:
+            self._level += 1
             return LEFT
-        if wanted < -0.5 * self.yaw_rate:
+        if target < self._level:
+            self._level -= 1
             return RIGHT
         return STRAIGHT
 
     def act_info(self, info: dict) -> int:
         """act() on an env info dict (x_m, y_m, heading_rad)."""
         return self.act(info["x_m"], info["y_m"], info["heading_rad"])
+
+
+def drive_episodes(env, driver: PurePursuit, episodes: int, seed: int) -> list[dict]:
+    """Run `episodes` episodes of `driver` on `env` (seeds seed, seed + 1, ...); the last info
+    of each (lap_completed, collision, progress, x_m, y_m, steps ...)."""
+    out = []
+    for episode in range(episodes):
+        _, info = env.reset(seed=seed + episode)
+        driver.reset()
+        while True:
+            _, _, term, trunc, info = env.step(driver.act_info(info))
+            if term or trunc:
+                break
+        out.append(info)
+    return out

@@ -63,6 +63,12 @@ class TrackEnvConfig:
     # centreline segments searched each side of the last projection (None: enough to cover
     # twice a step's travel on the circuit's shortest stretch)
     progress_window: int | None = None
+    # "paper": each LEFT/RIGHT step turns by yaw_rate_deg_s * dt_s (18 deg), as in the paper.
+    # "rate": the yaw rate is a state in steps of yaw_rate_deg_s / steer_levels; LEFT/RIGHT
+    # change it one step, STRAIGHT holds it: heading changes as finely as 6 deg a step (3
+    # levels), fine enough to follow curved and diagonal streets; full lock in 0.6 s.
+    steering: Literal["paper", "rate"] = "paper"
+    steer_levels: int = 3  # "rate" steering: yaw-rate levels each side of straight
     track: RasteriseConfig | None = None  # raster + circuit to build/load (None: defaults)
     track_dir: Path | None = None  # a rasterised track directory to load instead
     render_view: Literal["full", "follow"] = "full"  # whole circuit, or a window on the car
@@ -82,6 +88,8 @@ class TrackEnvConfig:
             ("car_width_m", self.car_width_m > 0, "> 0"),
             ("max_steps", self.max_steps >= 1, ">= 1"),
             ("progress_window", self.progress_window is None or self.progress_window >= 1, ">= 1"),
+            ("steering", self.steering in ("paper", "rate"), "'paper' or 'rate'"),
+            ("steer_levels", self.steer_levels >= 1, ">= 1"),
             ("render_size_px", self.render_size_px >= 16, ">= 16"),
             ("render_fps", self.render_fps >= 1, ">= 1"),
         )

@@ -151,6 +151,8 @@ class MemphisTrafficEnv(MemphisTrackEnv):
         w = self.world
         self._base_step_px = float(w.kernel_params[batch.P_STEP_PX])
         self._yaw_step_rad = float(w.kernel_params[batch.P_YAW_STEP_RAD])
+        if w.kernel_params[batch.P_STEER_LEVELS] > 0:  # its ego prediction is the paper's car
+            raise UserError("traffic env: steering 'rate' is not supported; use 'paper'")
         # raster origin (m), scale and the car's half length (px) as floats, read every step
         self._frame = (
             float(w.x_min_m), float(w.y_max_m), float(w.m_per_px),

@@ -7,7 +7,8 @@ with the argument count):
     state[i]  float64: X, Y (px), H (rad), S (px along the centreline at the last projection),
                        PROGRESS (fraction of the circuit driven since spawn), DIST (px driven)
     istate[i] int64:   SEG (centreline segment hint for the local progress search),
-                       CTYPE (collision: 0 none, 1 road, 2 vehicle), HIT (obstacle index or -1)
+                       CTYPE (collision: 0 none, 1 road, 2 vehicle), HIT (obstacle index or -1),
+                       STEER (steering level of "rate" steering, 0 for the paper's car)
     params    float64: see the P_* indices
 """
 
@@ -20,7 +21,7 @@ import numpy as np
 
 from memphis_sumo.sim.collision import footprint_hits_mask, rect_hits_obstacle
 from memphis_sumo.sim.cone import sector_of_angle
-from memphis_sumo.sim.kinematics import STEER_SIGN, advance
+from memphis_sumo.sim.kinematics import STEER_SIGN, advance, steer_of
 from memphis_sumo.sim.rays import clip_by_obstacles, trace_rays
 from memphis_sumo.track.circuit import progress_kernel
 
@@ -28,8 +29,8 @@ from memphis_sumo.track.circuit import progress_kernel
 X, Y, H, S, PROGRESS, DIST = range(6)
 N_STATE = 6
 # istate columns
-SEG, CTYPE, HIT = range(3)
-N_ISTATE = 3
+SEG, CTYPE, HIT, STEER = range(4)
+N_ISTATE = 4
 # collision codes in istate[:, CTYPE]
 COLLISION_NONE, COLLISION_ROAD, COLLISION_VEHICLE = 0, 1, 2
 COLLISION_NAMES = (None, "road", "vehicle")
@@ -44,8 +45,9 @@ COLLISION_NAMES = (None, "road", "vehicle")
     P_REWARD_STEP,
     P_REWARD_CRASH,
     P_WINDOW,
-) = range(9)
-N_PARAMS = 9
+    P_STEER_LEVELS,  # 0: the paper's steering; n > 0: "rate" steering with n levels a side
+) = range(10)
+N_PARAMS = 10
 
 
 @numba.njit(cache=True)
@@ -76,6 +78,7 @@ def _step_range(
     hl = params[P_HALF_LENGTH_PX]
     hw = params[P_HALF_WIDTH_PX]
     window = int(params[P_WINDOW])
+    levels = int(params[P_STEER_LEVELS])
     n_rays = angles.shape[0]
     length_px = cum_s_px[-1]
     m = (hi - lo) * n_rays
@@ -89,9 +92,8 @@ def _step_range(
     dist = np.empty(m)
     n_sectors = table.shape[0]
     for i in range(lo, hi):
-        x, y, h = advance(
-            state[i, X], state[i, Y], state[i, H], STEER_SIGN[actions[i]], step_px, yaw_step
-        )
+        steer, istate[i, STEER] = steer_of(STEER_SIGN[actions[i]], istate[i, STEER], levels)
+        x, y, h = advance(state[i, X], state[i, Y], state[i, H], steer, step_px, yaw_step)
         state[i, X] = x
         state[i, Y] = y
         state[i, H] = h

@@ -1,5 +1,10 @@
 """The paper's car: constant speed, steering by a fixed yaw rate (left, right or straight).
 
+Or, with `levels > 0` ("rate" steering), the yaw rate is a state in steps of
+`yaw_step_rad / levels` between -yaw_step_rad and +yaw_step_rad: LEFT raises it one step, RIGHT
+lowers it one step, STRAIGHT holds it (`steer_of`), so heading changes per step as finely as
+1/levels of the paper's while full lock stays reachable (in `levels` steps).
+
 Pose is (x_px, y_px, heading_rad) in raster pixels, heading counter-clockwise from east in the
 world, so travel in pixel space is (cos h, -sin h). One step turns by `steer * yaw_step_rad`
 and moves `step_px` along the mid-step heading (exact for the chord of the circular arc's mean
@@ -32,6 +37,19 @@ def advance(
     elif h <= -math.pi:
         h += 2.0 * math.pi
     return x, y, h
+
+
+@numba.njit(cache=True, inline="always")
+def steer_of(sign: float, level: int, levels: int) -> tuple[float, int]:
+    """The steer in [-1, 1] for this step and the new steering level, for an action's sign.
+
+    `levels <= 0`: the paper's car, steer = sign (level stays 0). Else the level moves by the
+    sign, clamped to +-levels, and steer = level / levels.
+    """
+    if levels <= 0:
+        return sign, 0
+    level = min(max(level + int(sign), -levels), levels)
+    return level / levels, level
 
 
 @numba.njit(cache=True)

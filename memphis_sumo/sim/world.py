@@ -35,6 +35,8 @@ class CarParams:
     reward_step: float = 5.0
     reward_crash: float = -20.0
     progress_window: int | None = None  # None: auto_window()
+    steering: str = "paper"  # "paper" or "rate" (see TrackEnvConfig)
+    steer_levels: int = 3  # "rate" steering: yaw-rate levels each side of straight
 
 
 def ray_angles_rad(num_sensors: int, spacing_deg: float) -> np.ndarray:
@@ -112,6 +114,7 @@ class CarWorld:
         if window is None:
             window = auto_window(self.cum_s_px, p[batch.P_STEP_PX])
         p[batch.P_WINDOW] = window
+        p[batch.P_STEER_LEVELS] = params.steer_levels if params.steering == "rate" else 0
         self.kernel_params = p
         self.state = np.zeros((num_cars, batch.N_STATE), dtype=np.float64)
         self.istate = np.zeros((num_cars, batch.N_ISTATE), dtype=np.int64)
@@ -252,6 +255,7 @@ def place_car(i, col, row, heading, s_px, segment, state, istate):
     istate[i, batch.SEG] = segment
     istate[i, batch.CTYPE] = batch.COLLISION_NONE
     istate[i, batch.HIT] = -1
+    istate[i, batch.STEER] = 0
 
 
 @numba.njit(cache=True, inline="always")

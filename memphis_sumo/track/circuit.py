@@ -40,6 +40,7 @@ log = logging.getLogger(__name__)
 
 VIA_MAX_DISTANCE_M = 50.0  # a via point farther than this from every edge is off the network
 VIA_SNAP_TOLERANCE_M = 3.0
+PIVOT_CLEARANCE_M = 1.2  # a junction crossing should keep this far from the road's edge
 JUNCTION_PIVOT_MAX_M = 30.0  # pivot turns on the junction centre when it is this close  # edges this much farther than the nearest still count as candidates
 
 
@@ -538,18 +539,57 @@ def _shares_centre(net: NetData, edge_id: str, rev: str) -> bool:
 def _through_junctions(
     net: NetData, loop: Sequence[str], pieces: list[np.ndarray]
 ) -> list[np.ndarray]:
-    """Append each junction's centre to the piece ending there, so a turn pivots mid-junction
-    (most clearance from the inner corner) rather than cutting the corner with a chord."""
+    """Join consecutive pieces across each junction, so that the centreline stays on the road.
+
+    Candidates: through the junction's centre (a turn then pivots mid-junction, far from the
+    inner corner), the straight chord, and SUMO's internal lane for the movement. A turn
+    (SUMO's connection dir l/r/L/R) prefers the pivot, straight on the chord (a joined
+    junction's centre may lie off the through path: a pivot would add an S-bend), SUMO's
+    internal lane (in the rightmost lane, off the road's centre) comes last;
+    the first preferred one keeping PIVOT_CLEARANCE_M from the road's edge wins, else the one
+    with the most clearance.
+    """
+    import shapely
+
+    from memphis_sumo.track.raster import drivable_parts, internal_lanes_between, polygons_of
+
+    lanes, outlines = drivable_parts(net, loop)
+    road = shapely.union_all(polygons_of(lanes, outlines))
+    border = shapely.boundary(road)
+    direction = {(c.from_edge, c.to_edge): c.direction for c in net.connections}
+
+    def clearance(path: np.ndarray) -> float:
+        """Least distance from the path (sampled every 0.25 m) to the road's edge, < 0 off it."""
+        line = shapely.linestrings(path)
+        pts = shapely.line_interpolate_point(line, np.arange(0.0, shapely.length(line), 0.25))
+        d = shapely.distance(pts, border)
+        return float(np.where(shapely.contains(road, pts), d, -d).min()) if len(d) else 0.0
+
     out = []
     for i, (edge_id, piece) in enumerate(zip(loop, pieces, strict=True)):
         node = net.junctions.get(net.edges[edge_id].to_node)
+        nxt_id = loop[(i + 1) % len(loop)]
         nxt = pieces[(i + 1) % len(pieces)]
+        options: dict[str, np.ndarray] = {"chord": np.empty((0, 2))}
         if node is not None:
             centre = np.array([node.x_m, node.y_m])
             near = max(np.hypot(*(piece[-1] - centre)), np.hypot(*(nxt[0] - centre)))
             if near < JUNCTION_PIVOT_MAX_M:
-                piece = np.vstack([piece, centre])
-        out.append(piece)
+                options["pivot"] = centre[None, :]
+        internal = internal_lanes_between(net, edge_id, nxt_id)
+        if internal:
+            options["internal"] = min(internal, key=lambda lane: lane.index).shape_m
+        # straight on: no kink toward a junction centre off the through path; turns: pivot
+        straight = direction.get((edge_id, nxt_id), "s") in ("s", "")
+        order = ("chord", "internal", "pivot") if straight else ("pivot", "chord", "internal")
+        scored = [
+            (clearance(np.vstack([piece[-1:], options[k], nxt[:1]])), k)
+            for k in order
+            if k in options
+        ]
+        good = [k for c, k in scored if c >= PIVOT_CLEARANCE_M]
+        best = good[0] if good else max(scored)[1]
+        out.append(np.vstack([piece, options[best]]))
     return out
 
 
