@@ -21,6 +21,26 @@ from memphis_sumo.track.circuit import progress_kernel
 RATE_LOOKAHEAD_M = 9.0  # "rate" steering: aim farther ahead, the yaw rate takes steps to change
 
 
+SMOOTH_M = 6.0  # "rate" steering: follow the centreline averaged over this arc length
+
+
+def smoothed(circuit, window_m: float):
+    """The circuit with its centreline resampled every 0.5 m and averaged over `window_m` of
+    arc length (a closed moving average): junction pivots and lane-count steps become curves
+    a car can follow. `window_m` <= 0: the circuit itself."""
+    if window_m <= 0:
+        return circuit
+    from memphis_sumo.track.circuit import Circuit
+
+    n = max(int(circuit.length_m / 0.5), 8)
+    pts = circuit.pose_at(np.arange(n) * circuit.length_m / n)[:, :2]
+    k = max(int(window_m / (circuit.length_m / n)), 1)
+    kernel = np.ones(k) / k
+    ring = np.concatenate([pts[-k:], pts, pts[:k]])
+    avg = np.stack([np.convolve(ring[:, i], kernel, mode="same")[k:-k] for i in (0, 1)], 1)
+    return Circuit.from_centreline(circuit.name, circuit.edges, avg)
+
+
 class PurePursuit:
     """act(x_m, y_m, heading_rad) -> LEFT | RIGHT | STRAIGHT for a car of the given speed/yaw rate."""
 
@@ -41,9 +61,10 @@ class PurePursuit:
         if lookahead_m is None:
             lookahead_m = RATE_LOOKAHEAD_M if self.steer_levels > 0 else 6.0
         self.lookahead_m = float(lookahead_m)
-        self._cx = np.ascontiguousarray(circuit.centreline_m[:, 0], dtype=np.float64)
-        self._cy = np.ascontiguousarray(circuit.centreline_m[:, 1], dtype=np.float64)
-        self._s = np.ascontiguousarray(circuit.s_m, dtype=np.float64)
+        self.path = smoothed(circuit, SMOOTH_M if self.steer_levels > 0 else 0.0)
+        self._cx = np.ascontiguousarray(self.path.centreline_m[:, 0], dtype=np.float64)
+        self._cy = np.ascontiguousarray(self.path.centreline_m[:, 1], dtype=np.float64)
+        self._s = np.ascontiguousarray(self.path.s_m, dtype=np.float64)
         self._hint = -1
         self._level = 0
 
@@ -61,7 +82,7 @@ class PurePursuit:
     def wanted_yaw_rate(self, x_m: float, y_m: float, heading_rad: float) -> float:
         """Pure pursuit's yaw rate [rad/s] toward the aim point (positive = left)."""
         s, self._hint = progress_kernel(self._cx, self._cy, self._s, x_m, y_m, self._hint, 16)
-        tx, ty, _ = self.circuit.pose_at(s + self.lookahead_m)
+        tx, ty, _ = self.path.pose_at(s + self.lookahead_m)
         alpha = math.atan2(ty - y_m, tx - x_m) - heading_rad
         alpha = math.atan2(math.sin(alpha), math.cos(alpha))
         dist = max(math.hypot(tx - x_m, ty - y_m), 1e-6)

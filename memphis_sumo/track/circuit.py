@@ -41,6 +41,7 @@ log = logging.getLogger(__name__)
 VIA_MAX_DISTANCE_M = 50.0  # a via point farther than this from every edge is off the network
 VIA_SNAP_TOLERANCE_M = 3.0
 PIVOT_CLEARANCE_M = 1.2  # a junction crossing should keep this far from the road's edge
+PIVOT_SLACK_M = 0.3  # ... or come this close to the most clearance any candidate keeps
 JUNCTION_PIVOT_MAX_M = 30.0  # pivot turns on the junction centre when it is this close  # edges this much farther than the nearest still count as candidates
 
 
@@ -546,8 +547,8 @@ def _through_junctions(
     (SUMO's connection dir l/r/L/R) prefers the pivot, straight on the chord (a joined
     junction's centre may lie off the through path: a pivot would add an S-bend), SUMO's
     internal lane (in the rightmost lane, off the road's centre) comes last;
-    the first preferred one keeping PIVOT_CLEARANCE_M from the road's edge wins, else the one
-    with the most clearance.
+    the first preferred one keeping PIVOT_CLEARANCE_M from the road's edge, or within
+    PIVOT_SLACK_M of the most clearance a candidate keeps, wins.
     """
     import shapely
 
@@ -587,8 +588,8 @@ def _through_junctions(
             for k in order
             if k in options
         ]
-        good = [k for c, k in scored if c >= PIVOT_CLEARANCE_M]
-        best = good[0] if good else max(scored)[1]
+        most = max(c for c, _ in scored)
+        best = next(k for c, k in scored if c >= min(most - PIVOT_SLACK_M, PIVOT_CLEARANCE_M))
         out.append(np.vstack([piece, options[best]]))
     return out
 
