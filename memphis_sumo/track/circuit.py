@@ -41,6 +41,8 @@ log = logging.getLogger(__name__)
 VIA_MAX_DISTANCE_M = 50.0  # a via point farther than this from every edge is off the network
 VIA_SNAP_TOLERANCE_M = 3.0
 PIVOT_CLEARANCE_M = 1.2  # a junction crossing should keep this far from the road's edge
+PIVOT_MAX_DETOUR = 1.5  # a pivot path at most this much longer than the chord (a right
+# angle turn's legs are 1.41 times its chord)
 PIVOT_SLACK_M = 0.3  # ... or come this close to the most clearance any candidate keeps
 JUNCTION_PIVOT_MAX_M = 30.0  # pivot turns on the junction centre when it is this close  # edges this much farther than the nearest still count as candidates
 
@@ -516,16 +518,24 @@ def offset_polyline(points: np.ndarray, d_m: float) -> np.ndarray:
 
 
 def edge_centreline(net: NetData, edge_id: str, reverse: dict[str, str]) -> np.ndarray:
-    """Centre of edge_id's corridor: the road centre if its reverse edge lies alongside."""
-    edge = net.edges[edge_id]
-    lanes = edge.lanes
-    total_w = sum(lane.width_m for lane in lanes)
-    w0 = lanes[0].width_m
-    offset = total_w / 2.0 - w0 / 2.0
+    """Centre of edge_id's corridor: its passenger lanes (a sidewalk or bike lane is not drawn
+    into the mask), across both directions if its reverse edge lies alongside."""
+    lanes = net.edges[edge_id].lanes
+    right, left = _passenger_span(lanes)  # offsets from the edge's right border
     rev = reverse.get(edge_id)
     if rev is not None and _shares_centre(net, edge_id, rev):
-        offset = (total_w + sum(lane.width_m for lane in net.edges[rev].lanes)) / 2.0 - w0 / 2.0
-    return offset_polyline(lanes[0].shape_m, offset)
+        rev_lanes = net.edges[rev].lanes
+        rev_right, _ = _passenger_span(rev_lanes)
+        left = sum(lane.width_m for lane in lanes) + sum(lane.width_m for lane in rev_lanes)
+        left -= rev_right
+    return offset_polyline(lanes[0].shape_m, (right + left) / 2.0 - lanes[0].width_m / 2.0)
+
+
+def _passenger_span(lanes) -> tuple[float, float]:
+    """Offsets (m, from the edge's right border) of its passenger lanes' right and left edges."""
+    idx = [i for i, lane in enumerate(lanes) if lane.passenger] or list(range(len(lanes)))
+    right = sum(lane.width_m for lane in lanes[: idx[0]])
+    return right, right + sum(lane.width_m for lane in lanes[idx[0] : idx[-1] + 1])
 
 
 def _shares_centre(net: NetData, edge_id: str, rev: str) -> bool:
@@ -533,8 +543,13 @@ def _shares_centre(net: NetData, edge_id: str, rev: str) -> bool:
     lane, rev_lane = net.edges[edge_id].lanes[-1], net.edges[rev].lanes[-1]
     left = offset_polyline(lane.shape_m, lane.width_m / 2.0)
     rev_left = offset_polyline(rev_lane.shape_m, rev_lane.width_m / 2.0)
-    mid = left[len(left) // 2] if len(left) > 2 else left.mean(axis=0)
-    return _point_polyline_distance(mid, rev_left) < 1.0
+    # at a quarter, half and three quarters of its length (a median may open anywhere)
+    line_s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(left, axis=0).T))])
+    probes = [
+        np.array([np.interp(f * line_s[-1], line_s, left[:, i]) for i in (0, 1)])
+        for f in (0.25, 0.5, 0.75)
+    ]
+    return all(_point_polyline_distance(p, rev_left) < 1.0 for p in probes)
 
 
 def _through_junctions(
@@ -575,7 +590,10 @@ def _through_junctions(
         if node is not None:
             centre = np.array([node.x_m, node.y_m])
             near = max(np.hypot(*(piece[-1] - centre)), np.hypot(*(nxt[0] - centre)))
-            if near < JUNCTION_PIVOT_MAX_M:
+            a, b = piece[-1], nxt[0]
+            detour = np.hypot(*(a - centre)) + np.hypot(*(centre - b))
+            # not where the centre lies behind the turn (the path would double back)
+            if near < JUNCTION_PIVOT_MAX_M and detour <= PIVOT_MAX_DETOUR * np.hypot(*(a - b)):
                 options["pivot"] = centre[None, :]
         internal = internal_lanes_between(net, edge_id, nxt_id)
         if internal:
