@@ -156,3 +156,17 @@ def test_random_circuits_are_seeded_distinct_closed_loops(nets):
             assert (a, b) in links and (a, b) not in net.turnarounds
     with pytest.raises(UserError, match="found 0 of 1 distinct loops of 10-20 m"):
         random_loops(net, 1, seed=0, min_length_m=10.0, max_length_m=20.0)
+
+
+def test_track_check_warns_on_the_a10kw_roundabout():
+    """A one-lane (3.2 m) roundabout of the wheel's A10KW net: the corridor around the
+    centreline leaves the 1.8 m car less than 0.3 m a side in places, and the check says where."""
+    net = read_net(street_nets.a10kw())
+    c = build_circuit(net, "roundabout", edges=["4935289", "253109041", "253109045", "253109042"])
+    mask, t = rasterise_net(net, 0.5, edges=c.edges)
+    report = check_track(mask, t, c, net.georef)
+    assert report.holes == 0 and report.narrow and report.min_width_m < 2.4
+    for stretch in report.narrow:
+        assert 0 <= stretch.s_from_m <= stretch.s_to_m <= c.length_m
+        assert abs(stretch.lat - 52.32) < 0.02 and abs(stretch.lon - 13.60) < 0.02
+    assert all(line.startswith("warning: corridor narrower") for line in report.lines()[1:])

@@ -18,7 +18,7 @@ import numpy as np
 from memphis_sumo.envs.actions import LEFT, RIGHT, STRAIGHT
 from memphis_sumo.track.circuit import progress_kernel
 
-RATE_LOOKAHEAD_M = 9.0  # "rate" steering: aim farther ahead, the yaw rate takes steps to change
+RATE_LOOKAHEAD_M = 7.0  # "rate" steering: aim farther ahead, the yaw rate takes steps to change
 
 
 SMOOTH_M = 6.0  # "rate" steering: follow the centreline averaged over this arc length
