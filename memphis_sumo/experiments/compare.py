@@ -14,6 +14,7 @@ from __future__ import annotations
 import json
 import logging
 import math
+import os
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -61,15 +62,115 @@ def estimated_minutes(config: CompareConfig) -> float:
     return runs * (config.minutes_per_run + 0.3) + 0.5
 
 
-def _run_finished(run_dir: Path, config: CompareConfig) -> bool:
+@dataclass(frozen=True)
+class RunSpec:
+    """One compare run: train `train` into `out_dir`, then evaluate its best.pt."""
+
+    algo: str
+    seed: int
+    train: TrainConfig
+    out_dir: str  # absolute: trials run in their own working directories
+    scenario: str | None = None
+    train_env: dict[str, Any] = field(default_factory=dict)  # env_factories overrides
+    eval_env: dict[str, Any] = field(default_factory=dict)
+    eval_episodes: int = 10
+    eval_seed: int = 20_000
+
+    @property
+    def name(self) -> str:
+        return f"{self.algo}-{self.seed}"
+
+
+def compare_specs(config: Any, out_dir: Path) -> list[RunSpec]:
+    """The runs of `run_compare` for a CompareConfig, in its order."""
+    out_dir = Path(out_dir).resolve()
+    specs = []
+    for algo in config.algos:
+        for seed in range(config.seeds):
+            train = TrainConfig(
+                agent=make_config(algo, config.profile),
+                seed=seed,
+                episodes=config.episodes,
+                max_minutes=config.minutes_per_run,
+                scenario=config.scenario,
+                env_options={"random_spawn": True, "max_steps": config.max_episode_steps},
+            )
+            specs.append(
+                RunSpec(
+                    algo=algo,
+                    seed=seed,
+                    train=train,
+                    out_dir=str(out_dir / "runs" / f"{algo}-{seed}"),
+                    scenario=config.scenario,
+                    train_env={
+                        "random_spawn": True,
+                        "max_steps": config.max_episode_steps,
+                        **config.env_options,
+                    },
+                    eval_env={"random_spawn": True, **config.env_options},
+                    eval_episodes=config.eval_episodes,
+                    eval_seed=config.eval_seed,
+                )
+            )
+    return specs
+
+
+def run_one(
+    spec: RunSpec, progress_bar: bool = False, print_status: Callable[[str], None] | None = None
+) -> dict[str, Any]:
+    """Train `spec` (reuse a finished run, resume an interrupted one), evaluate its best.pt
+    greedily and write eval.json; returns the evaluation summary. Both engines run this."""
+    run_dir = Path(spec.out_dir)
+    scenario = None if spec.scenario is None else Path(spec.scenario)
+    make_env, make_vec = env_factories(scenario, **spec.train_env)
+    make_eval_env, _ = env_factories(scenario, **spec.eval_env)
     last = run_dir / "last.pt"
-    if not last.exists():
-        return False
-    training = load_checkpoint(last).get("training", {})
-    return (
-        int(training.get("episode", 0)) >= config.episodes
-        or float(training.get("elapsed_s", 0.0)) >= config.minutes_per_run * 60.0 - 1.0
+    finished = False
+    if last.exists():  # a finished run is reused, an interrupted one resumed
+        training = load_checkpoint(last).get("training", {})
+        budget_s = (spec.train.max_minutes or float("inf")) * 60.0
+        finished = (
+            int(training.get("episode", 0)) >= spec.train.episodes
+            or float(training.get("elapsed_s", 0.0)) >= budget_s - 1.0
+        )
+    if print_status is not None:
+        doing = (
+            "finished earlier, reusing" if finished else "resuming" if last.exists() else "training"
+        )
+        print_status(f"[compare] {spec.algo} seed {spec.seed}: {doing} {run_dir}")
+    if not finished:
+        train(
+            spec.train,
+            run_dir,
+            make_env,
+            make_vec,
+            resume=last.exists(),
+            progress_bar=progress_bar,
+            make_eval_env=make_eval_env,
+        )
+    eval_env = make_eval_env()
+    try:
+        policy = load_policy(run_dir / "best.pt")
+        summary = summarise(evaluate_policy(policy, eval_env, spec.eval_episodes, spec.eval_seed))
+    finally:
+        eval_env.close()
+    atomic_write_bytes(run_dir / "eval.json", json.dumps(summary, indent=2).encode())
+    return summary
+
+
+def _finished_run(
+    spec: RunSpec, out_dir: Path, print_status: Callable[[str], None]
+) -> dict[str, Any]:
+    """A run's history and evaluation, as the report uses them."""
+    run_dir = Path(out_dir) / "runs" / spec.name
+    history = load_history(run_dir / "last.pt")
+    summary = json.loads((run_dir / "eval.json").read_text())
+    print_status(
+        f"[compare] {spec.algo} seed {spec.seed}: {len(history)} episodes, eval lap rate "
+        f"{summary['lap_completion_rate']:.0%}, mean reward {summary['mean_reward']:.0f}"
     )
+    return {"algo": spec.algo, "seed": spec.seed, "dir": run_dir, "history": history,
+            "eval": summary}  # fmt: skip
 
 
 def run_compare(
@@ -84,61 +185,21 @@ def run_compare(
     `engine="ray"`: the runs as Ray Tune trials side by side (`memphis_sumo.tune.engine`)."""
     config.validate()
     out_dir = Path(out_dir)
-    scenario = None if config.scenario is None else Path(config.scenario)
-    train_env, train_vec = env_factories(
-        scenario, random_spawn=True, max_steps=config.max_episode_steps, **config.env_options
-    )
-    eval_env_factory, _ = env_factories(scenario, random_spawn=True, **config.env_options)
-    eval_env = eval_env_factory()
-
-    runs: list[dict[str, Any]] = []
+    specs = compare_specs(config, out_dir)
     if engine == "ray":
-        from memphis_sumo.tune.engine import compare_on_ray
+        from memphis_sumo.tune.engine import run_specs_on_ray
 
-        runs = compare_on_ray(config, out_dir, print_status=print_status)
-    for algo in config.algos if engine == "local" else ():
-        for seed in range(config.seeds):
-            run_dir = out_dir / "runs" / f"{algo}-{seed}"
-            tc = TrainConfig(
-                agent=make_config(algo, config.profile),
-                seed=seed,
-                episodes=config.episodes,
-                max_minutes=config.minutes_per_run,
-                scenario=config.scenario,
-                env_options={"random_spawn": True, "max_steps": config.max_episode_steps},
-            )
-            if _run_finished(run_dir, config):
-                print_status(f"[compare] {algo} seed {seed}: finished earlier, reusing {run_dir}")
-            else:
-                resume = (run_dir / "last.pt").exists()
-                print_status(
-                    f"[compare] {algo} seed {seed}: {'resuming' if resume else 'training'} "
-                    f"(<= {config.minutes_per_run:g} min)"
-                )
-                train(
-                    tc,
-                    run_dir,
-                    train_env,
-                    train_vec,
-                    resume=resume,
-                    progress_bar=progress_bar,
-                    make_eval_env=eval_env_factory,
-                )
-            history = load_history(run_dir / "last.pt")
-            policy = load_policy(run_dir / "best.pt")
-            summary = summarise(
-                evaluate_policy(policy, eval_env, config.eval_episodes, config.eval_seed)
-            )
-            atomic_write_bytes(run_dir / "eval.json", json.dumps(summary, indent=2).encode())
-            print_status(
-                f"[compare] {algo} seed {seed}: {len(history)} episodes, eval lap rate "
-                f"{summary['lap_completion_rate']:.0%}, mean reward {summary['mean_reward']:.0f}"
-            )
-            runs.append(
-                {"algo": algo, "seed": seed, "dir": run_dir, "history": history, "eval": summary}
-            )
+        address = os.environ.get("RAY_ADDRESS")  # a cluster to join, else a local Ray
+        run_specs_on_ray(specs, run_one, out_dir / "tune", address, print_status=print_status)
+    else:
+        for spec in specs:
+            run_one(spec, progress_bar, print_status)
+    runs = [_finished_run(spec, out_dir, print_status) for spec in specs]
 
     print_status("[compare] evaluating the rule-based priority policy")
+    scenario = None if config.scenario is None else Path(config.scenario)
+    eval_env_factory, _ = env_factories(scenario, random_spawn=True, **config.env_options)
+    eval_env = eval_env_factory()
     rule = PriorityPolicy(
         int(eval_env.observation_space.shape[0]), make_config("priority").priority_margin
     )
