@@ -27,7 +27,7 @@ from memphis_sumo.track.raster import DEFAULT_MAX_PIXELS, check_resolution
 
 log = logging.getLogger(__name__)
 
-TRACK_FORMAT = 1
+TRACK_FORMAT = 2  # 2: small holes filled, lanes mode, the track check (1 is rasterised again)
 DEFAULT_M_PER_PX = 0.5  # [m/px] a 3.2 m lane is ~6 px wide, the 2.9 km campus loop ~1500 px
 DEFAULT_MARGIN_M = 10.0  # [m] off-road border around the drivable area
 MASK_FILE = "mask.png"
