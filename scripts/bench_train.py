@@ -11,7 +11,9 @@ update (autograd + torch's Adam) per round. Usage:
     python scripts/bench_train.py [--steps 20000] [--rounds 3] [--torch-update]
 
 Each round runs both, in alternating order; the ratio is taken per round (the machine may be
-shared, so absolute rates drift) and reported as median and range over the rounds.
+shared, so absolute rates drift) and reported as median and range over the rounds, per
+wall-clock second and per CPU second of the process (the latter is less sensitive to other
+processes taking the cores; both run single-threaded).
 """
 
 from __future__ import annotations
@@ -22,12 +24,26 @@ import statistics
 import tempfile
 import time
 from pathlib import Path
+from typing import NamedTuple
 
 import gymnasium as gym
 import torch
 
 
-def bench_ours(steps: int, seed: int, torch_update: bool = False) -> float:
+class Rate(NamedTuple):
+    """Env steps per second of wall-clock time and of this process's CPU time."""
+
+    wall: float
+    cpu: float
+
+
+def _rate(steps: int, wall_start: float, cpu_start: float) -> Rate:
+    return Rate(
+        steps / (time.perf_counter() - wall_start), steps / (time.process_time() - cpu_start)
+    )
+
+
+def bench_ours(steps: int, seed: int, torch_update: bool = False) -> Rate:
     """Our training loop's env steps/s; `torch_update`: with the torch reference update."""
     import memphis_sumo.agents.train as train_module
     from memphis_sumo.agents.algorithms import make_config, make_optimizer
@@ -53,19 +69,19 @@ def bench_ours(steps: int, seed: int, torch_update: bool = False) -> float:
         eval_episodes=0,
     )
     with tempfile.TemporaryDirectory() as tmp:
-        start = time.perf_counter()
+        wall, cpu = time.perf_counter(), time.process_time()
         result = train(
             config,
             Path(tmp) / "run",
             lambda: gym.make("MemphisTrack-v0", random_spawn=True),
             progress_bar=False,
         )
-        elapsed = time.perf_counter() - start
+        rate = _rate(result.global_step, wall, cpu)
     train_module.make_optimizer = make_optimizer
-    return result.global_step / elapsed
+    return rate
 
 
-def bench_sb3(steps: int, seed: int) -> float:
+def bench_sb3(steps: int, seed: int) -> Rate:
     from stable_baselines3 import DQN
 
     env = gym.make("MemphisTrack-v0", random_spawn=True)
@@ -88,11 +104,11 @@ def bench_sb3(steps: int, seed: int) -> float:
         device="cpu",
         verbose=0,
     )
-    start = time.perf_counter()
+    wall, cpu = time.perf_counter(), time.process_time()
     model.learn(total_timesteps=steps)
-    elapsed = time.perf_counter() - start
+    rate = _rate(steps, wall, cpu)
     env.close()
-    return steps / elapsed
+    return rate
 
 
 def main() -> None:
@@ -113,22 +129,25 @@ def main() -> None:
     bench_sb3(600, seed=0)
     if args.torch_update:
         bench_ours(600, seed=0, torch_update=True)
-    ours, sb3, ratios, ref = [], [], [], []
+    ours: list[Rate] = []
+    sb3: list[Rate] = []
+    ref: list[Rate] = []
     for r in range(args.rounds):
         # alternate which runs first, so a load change on the shared machine hits both alike
         if r % 2 == 0:
-            a = bench_ours(args.steps, seed=r)
-            b = bench_sb3(args.steps, seed=r)
+            ours.append(bench_ours(args.steps, seed=r))
+            sb3.append(bench_sb3(args.steps, seed=r))
         else:
-            b = bench_sb3(args.steps, seed=r)
-            a = bench_ours(args.steps, seed=r)
-        ours.append(a)
-        sb3.append(b)
-        ratios.append(a / b)
-        line = f"round {r}: ours {a:7.0f} steps/s   SB3 DQN {b:7.0f} steps/s   ratio {a / b:.2f}x"
+            sb3.append(bench_sb3(args.steps, seed=r))
+            ours.append(bench_ours(args.steps, seed=r))
+        line = (
+            f"round {r}: ours {ours[-1].wall:6.0f} steps/s ({ours[-1].cpu:6.0f} per CPU s)   "
+            f"SB3 DQN {sb3[-1].wall:6.0f} ({sb3[-1].cpu:6.0f})   "
+            f"ratio {ours[-1].wall / sb3[-1].wall:.2f}x ({ours[-1].cpu / sb3[-1].cpu:.2f}x)"
+        )
         if args.torch_update:
             ref.append(bench_ours(args.steps, seed=r, torch_update=True))
-            line += f"   ours with the torch update {ref[-1]:7.0f} steps/s"
+            line += f"   ours, torch update {ref[-1].wall:6.0f} ({ref[-1].cpu:6.0f})"
         print(line, flush=True)
 
     def spread(values: list[float], fmt: str) -> str:
@@ -137,13 +156,17 @@ def main() -> None:
             f"(range {format(min(values), fmt)} - {format(max(values), fmt)})"
         )
 
-    print(f"ours     env steps/s (incl. updates): {spread(ours, '.0f')}")
-    print(f"SB3 DQN  env steps/s (incl. updates): {spread(sb3, '.0f')}")
-    if ref:
-        print(f"ours, torch update (reference):       {spread(ref, '.0f')}")
+    rows = [("ours", ours), ("SB3 DQN", sb3)] + ([("ours, torch update", ref)] if ref else [])
+    for clock in ("wall", "cpu"):
+        unit = "wall-clock s" if clock == "wall" else "CPU s of the process"
+        print(f"env steps per {unit} (incl. updates):")
+        for name, rates in rows:
+            print(f"  {name:20s} {spread([getattr(x, clock) for x in rates], '.0f')}")
+        ratios = [getattr(a, clock) / getattr(b, clock) for a, b in zip(ours, sb3, strict=True)]
+        print(f"  {'ratio ours / SB3':20s} {spread(ratios, '.2f')}  (per round)")
     print(
-        f"ratio ours / SB3 per round: {spread(ratios, '.2f')}  ({args.rounds} rounds of "
-        f"{args.steps} steps, batch 128, train every step, torch threads 1)"
+        f"({args.rounds} rounds of {args.steps} steps, batch 128, train every step, "
+        f"torch threads 1)"
     )
 
 
