@@ -19,7 +19,6 @@ processes taking the cores; both run single-threaded).
 from __future__ import annotations
 
 import argparse
-import functools
 import statistics
 import tempfile
 import time
@@ -45,12 +44,12 @@ def _rate(steps: int, wall_start: float, cpu_start: float) -> Rate:
 
 def bench_ours(steps: int, seed: int, torch_update: bool = False) -> Rate:
     """Our training loop's env steps/s; `torch_update`: with the torch reference update."""
-    import memphis_sumo.agents.train as train_module
-    from memphis_sumo.agents.algorithms import make_config, make_optimizer
+    import memphis_sumo.agents.algorithms as algorithms
+    from memphis_sumo.agents.algorithms import make_config
     from memphis_sumo.agents.train import TrainConfig, train
 
-    # the loop calls make_optimizer(net, lr); a torch Adam makes `update` take the torch path
-    train_module.make_optimizer = functools.partial(make_optimizer, fast=not torch_update)
+    # make_optimizer's default: a torch Adam (not FlatAdam) makes `update` take the torch path
+    algorithms.FAST_UPDATE = not torch_update
 
     config = TrainConfig(
         agent=make_config(
@@ -77,7 +76,7 @@ def bench_ours(steps: int, seed: int, torch_update: bool = False) -> Rate:
             progress_bar=False,
         )
         rate = _rate(result.global_step, wall, cpu)
-    train_module.make_optimizer = make_optimizer
+    algorithms.FAST_UPDATE = True
     return rate
 
 

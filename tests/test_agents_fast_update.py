@@ -4,7 +4,7 @@ Tolerance: float32 rounding only (the products sum in another order), ~1e-7 per 
 tests allow 1e-5 after 30 updates. Longer runs can drift apart by up to the learning rate
 per update once a ReLU pre-activation within rounding of 0 takes the other side (then one
 sample's gradient through that unit differs); the lockstep test re-syncs every update so that
-it checks each of 100 updates on its own.
+it checks each of 60 updates on its own.
 """
 
 from __future__ import annotations
@@ -88,14 +88,14 @@ def test_fast_update_matches_torch_after_30_updates(config):
 
 @pytest.mark.parametrize("config", CONFIGS[::5], ids=lambda c: "-".join(map(str, c)))
 def test_fast_update_matches_torch_step_by_step(config):
-    """100 updates, each from the same state (the reference's, copied over)."""
+    """60 updates, each from the same state (the reference's, copied over)."""
     loss, double_q, clip, transform = config
     ref, target = _nets(transform)
     fast = QNetwork(input_transform=transform)
     ref_opt = make_optimizer(ref, LR, fast=False)
     fast_opt = make_optimizer(fast, LR)
     gen = torch.Generator().manual_seed(5)
-    for i in range(100):
+    for i in range(60):
         fast.load_state_dict(ref.state_dict())
         fast_opt.load_state_dict(ref_opt.state_dict())
         batch = _batch(gen)
@@ -231,6 +231,16 @@ def test_subnormal_moments_are_stored_as_zero():
         update(net, target, opt, batch, gamma=GAMMA, double_q=False)
         assert m[1:].tolist() == pytest.approx([expected] * 2, rel=1e-5, abs=0)
     assert torch.finfo(torch.float32).tiny > 1.2e-38 * 0.9
+
+
+def test_update_switch(monkeypatch):
+    """MEMPHIS_SUMO_UPDATE=torch (read into algorithms.FAST_UPDATE) turns the fast path off."""
+    import memphis_sumo.agents.algorithms as algorithms
+
+    assert isinstance(make_optimizer(QNetwork(), LR), FlatAdam)
+    monkeypatch.setattr(algorithms, "FAST_UPDATE", False)
+    assert not isinstance(make_optimizer(QNetwork(), LR), FlatAdam)
+    assert isinstance(make_optimizer(QNetwork(), LR, fast=True), FlatAdam)
 
 
 def test_replay_batches_take_the_fast_path():

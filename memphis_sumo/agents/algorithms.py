@@ -32,6 +32,7 @@ linear learning-rate decay.
 from __future__ import annotations
 
 import dataclasses
+import os
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Literal, NamedTuple
@@ -324,11 +325,20 @@ def _fast_path_arrays(
     return arrays
 
 
+# The default of make_optimizer's `fast`: MEMPHIS_SUMO_UPDATE=torch makes every run take the
+# torch reference update (to rule the fast path out when debugging; scripts/bench_train.py
+# sets it to compare both).
+FAST_UPDATE = os.environ.get("MEMPHIS_SUMO_UPDATE", "fast") != "torch"
+
+
 def make_optimizer(
-    net: nn.Module, learning_rate: float, fast: bool = True
+    net: nn.Module, learning_rate: float, fast: bool | None = None
 ) -> torch.optim.Optimizer:
-    """Adam. For a QNetwork with `fast` (default) a `FlatAdam`, which `update` steps with the
-    compiled update; else torch's Adam. Both use torch's fused CPU kernel for `step()`."""
+    """Adam. For a QNetwork with `fast` (default: `FAST_UPDATE`, on) a `FlatAdam`, which
+    `update` steps with the compiled update; else torch's Adam. Both use torch's fused CPU
+    kernel for `step()`."""
+    if fast is None:
+        fast = FAST_UPDATE
     if fast and isinstance(net, QNetwork) and net.has_flat_parameters():
         return _fused_if_available(lambda fused: FlatAdam(net, learning_rate, fused=fused))
     return _fused_if_available(
