@@ -288,3 +288,20 @@ def test_compare_on_ray_gives_the_sequential_runs_results(tmp_path):
             for d in (local, ray)
         ]  # every column but elapsed_s (the last)
         assert rows[0] == rows[1] and len(rows[0]) == 5
+
+
+def test_asha_acts_on_the_periodic_evaluations(tmp_path):
+    """`scheduler = "asha"`: one Tune iteration per periodic evaluation, up to all of a trial's."""
+    from ray.tune.schedulers import ASHAScheduler
+
+    from memphis_sumo.tune.runner import _scheduler
+    from memphis_sumo.tune.space import load_sweep
+
+    path = sweep_file(tmp_path, "asha", steps=1200)
+    path.write_text(path.read_text().replace("[sweep]\n", '[sweep]\nscheduler = "asha"\n'))
+    spec = load_sweep(path)
+    scheduler = _scheduler(spec)
+    assert isinstance(scheduler, ASHAScheduler)
+    assert spec.max_evaluations() == 1200 // 300 + 1  # periodic ones and the final one
+    assert scheduler._time_attr == "training_iteration" and scheduler._max_t == 5
+    assert _scheduler(load_sweep(sweep_file(tmp_path, "fifo"))) is None

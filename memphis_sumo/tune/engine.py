@@ -149,6 +149,7 @@ def run_specs_on_ray(
         tuner = tune.Tuner(
             tune.with_resources(_trial, {"cpu": 1}),
             param_space={"run": tune.grid_search(list(by_name)), "specs": by_name},
+            tune_config=tune.TuneConfig(reuse_actors=True),  # no new process per run
             run_config=tune.RunConfig(
                 name=tuner_name,
                 storage_path=str(storage),

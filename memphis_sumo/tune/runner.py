@@ -1,9 +1,10 @@
 """Run a sweep on Ray Tune (a local Ray, or a cluster) and write its report.
 
 Without an address a local Ray starts in this process with this machine's cores; each trial
-takes one CPU (libsumo allows one simulation per process, and every trial is its own worker
-process). A failed trial is reported with its error and the others go on; Ctrl-C stops the
-sweep with its state saved, and `resume=True` continues it (Tune's restore) without rerunning
+takes one CPU (libsumo allows one simulation per process, so a trial is one worker process;
+Tune reuses that process for the next trial, so imports and the track load are paid once per
+CPU). A failed trial is reported with its error and the others go on; Ctrl-C stops the sweep
+with its state saved, and `resume=True` continues it (Tune's restore) without rerunning
 finished trials. The report (`report.md`, `results.json`, `scores.png`) lists every trial and
 the best config (highest mean over seeds of each trial's best evaluation score).
 """
@@ -149,6 +150,7 @@ def run_sweep(
                     num_samples=spec.num_samples,
                     scheduler=_scheduler(spec),
                     trial_name_creator=_trial_name,
+                    reuse_actors=True,  # a worker process trains trial after trial (warm)
                 ),
                 run_config=tune.RunConfig(
                     name=spec.name,

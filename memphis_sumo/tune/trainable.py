@@ -3,8 +3,10 @@
 `sweep_trial` trains one point of a sweep's space (its own run directory: config.json,
 episodes.csv, tb/, last.pt, best.pt) and reports every periodic greedy evaluation to Tune, which
 is what a scheduler such as ASHA acts on. A trial restarted by a resumed sweep continues its
-run directory from last.pt.
-(`engine` holds the trial of a compare run.)
+run directory from last.pt. Run directories live under `<storage>/<sweep>/runs/<trial id>/` when
+the storage is a path (shared by all nodes on a cluster); with a URI they are the trial's
+working directory, uploaded by Tune as the trial's `run/` artifact. (`engine` holds the trial
+of a compare run.)
 """
 
 from __future__ import annotations
