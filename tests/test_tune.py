@@ -305,3 +305,21 @@ def test_asha_acts_on_the_periodic_evaluations(tmp_path):
     assert spec.max_evaluations() == 1200 // 300 + 1  # periodic ones and the final one
     assert scheduler._time_attr == "training_iteration" and scheduler._max_t == 5
     assert _scheduler(load_sweep(sweep_file(tmp_path, "fifo"))) is None
+
+
+def test_the_seeds_of_a_random_point_share_its_values(tmp_path):
+    """Random fields are drawn once per sample (from sample_seed), then crossed with the seeds,
+    so the best config's mean over seeds averages runs of one config."""
+    from memphis_sumo.tune.space import load_sweep
+
+    agent = "learning_rate = { loguniform = [1e-4, 1e-2] }\nbatch_size = { choice = [32, 64] }"
+    path = sweep_file(tmp_path, "rand", seeds="[0, 1]", agent=agent)
+    path.write_text(path.read_text().replace("[sweep]\n", "[sweep]\nnum_samples = 3\n"))
+    spec = load_sweep(path)
+    points = spec.points()
+    assert len(points) == 3 and points == load_sweep(path).points()  # reproducible
+    assert all(1e-4 <= p["agent.learning_rate"] <= 1e-2 for p in points)
+    assert {p["agent.batch_size"] for p in points} <= {32, 64}
+    assert len({p["agent.learning_rate"] for p in points}) == 3
+    space = spec.param_space(None)
+    assert space["points"] == points and "learning_rate" not in space["agent"]

@@ -22,7 +22,7 @@ from typing import Any
 
 from memphis_sumo.atomic import atomic_directory
 from memphis_sumo.errors import UserError
-from memphis_sumo.tune.space import SweepSpec
+from memphis_sumo.tune.space import SweepSpec, trial_values
 
 OBJECT_STORE_BYTES = 100 * 2**20  # trials pass only small configs and metrics through Ray
 
@@ -147,7 +147,6 @@ def run_sweep(
                 tune_config=tune.TuneConfig(
                     metric="score",
                     mode="max",
-                    num_samples=spec.num_samples,
                     scheduler=_scheduler(spec),
                     trial_name_creator=_trial_name,
                     reuse_actors=True,  # a worker process trains trial after trial (warm)
@@ -194,8 +193,9 @@ def _scheduler(spec: SweepSpec) -> Any:
 def _row(result: Any, status: str, spec: SweepSpec) -> dict[str, Any]:
     """One trial as plain data: its searched values, seed, scores and error."""
     config = result.config
+    values = trial_values(config)
     params = {
-        key: config[key.split(".")[0]][key.split(".", 1)[1]] for key in sorted(spec.searched())
+        key: values[key.split(".")[0]][key.split(".", 1)[1]] for key in sorted(spec.searched())
     }
     df = result.metrics_dataframe
     curve: list[tuple[float, float]] = []
@@ -261,6 +261,7 @@ def write_report(
             "profile": spec.profile,
             "seeds": list(spec.seeds),
             "num_samples": spec.num_samples,
+            "sample_seed": spec.sample_seed,
             "scheduler": spec.scheduler,
             "train": spec.train,
             "experiment": experiment,

@@ -11,7 +11,9 @@ key); `param_space()` turns it into Tune's search space when the sweep runs. Lay
 
 A search table has exactly one key: `{grid = [...]}` (every value, crossed with the other grids),
 `{choice = [...]}` (a random pick per sample), `{uniform = [low, high]}` or
-`{loguniform = [low, high]}` (float fields only).
+`{loguniform = [low, high]}` (float fields only). The random fields are drawn here, `num_samples`
+points from `sample_seed`, and every point is crossed with the grids and the seeds: the seeds of
+one point share its values, so a config's score can be averaged over seeds.
 """
 
 from __future__ import annotations
@@ -34,6 +36,7 @@ SWEEP_KEYS = (
     "profile",
     "seeds",
     "num_samples",
+    "sample_seed",
     "scheduler",
     "grace_period",
     "reduction_factor",
@@ -63,17 +66,14 @@ class Dimension:
     kind: str  # one of SEARCH_KINDS
     values: tuple[Any, ...]
 
-    def to_tune(self) -> Any:
-        """Tune's search object for this dimension (imports ray)."""
-        from ray import tune
-
-        if self.kind == "grid":
-            return tune.grid_search(list(self.values))
+    def draw(self, rng: Any) -> Any:
+        """One random value (choice, uniform, loguniform) from numpy Generator `rng`."""
         if self.kind == "choice":
-            return tune.choice(list(self.values))
+            return self.values[int(rng.integers(len(self.values)))]
+        low, high = self.values
         if self.kind == "uniform":
-            return tune.uniform(*self.values)
-        return tune.loguniform(*self.values)
+            return float(rng.uniform(low, high))
+        return float(math.exp(rng.uniform(math.log(low), math.log(high))))
 
 
 @dataclass(frozen=True)
@@ -85,7 +85,8 @@ class SweepSpec:
     algo: str = "dqn"
     profile: str = "paper"
     seeds: tuple[int, ...] = (0,)
-    num_samples: int = 1
+    num_samples: int = 1  # points drawn from the random fields
+    sample_seed: int = 0
     scheduler: str = "fifo"
     grace_period: int = 1  # ASHA: evaluations every trial gets before it can be stopped
     reduction_factor: int = 2  # ASHA: keep the best 1/reduction_factor at each rung
@@ -107,17 +108,36 @@ class SweepSpec:
         every = self.train.get("eval_every_steps", 5_000)
         return max(1, (steps // every + 1) if steps else 100)
 
+    def points(self) -> list[dict[str, Any]]:
+        """The drawn values of the random fields (`agent.X` / `env.X`), one dict per sample."""
+        import numpy as np
+
+        random = {k: d for k, d in self.searched().items() if d.kind != "grid"}
+        if not random:
+            return [{}]
+        rng = np.random.default_rng(self.sample_seed)
+        return [
+            {k: d.draw(rng) for k, d in sorted(random.items())} for _ in range(self.num_samples)
+        ]
+
     def param_space(self, runs_root: str | None) -> dict[str, Any]:
-        """Tune's param_space: searched fields as Tune objects, seeds as a grid, the rest fixed."""
+        """Tune's param_space: grids (the fields', the drawn points', the seeds'), the rest fixed."""
         from ray import tune
 
-        def tuned(table: dict[str, Any]) -> dict[str, Any]:
-            return {k: v.to_tune() if isinstance(v, Dimension) else v for k, v in table.items()}
+        def gridded(table: dict[str, Any]) -> dict[str, Any]:
+            return {
+                k: tune.grid_search(list(v.values)) if isinstance(v, Dimension) else v
+                for k, v in table.items()
+                if not isinstance(v, Dimension) or v.kind == "grid"
+            }
 
+        points = self.points()
         return {
             "seed": tune.grid_search(list(self.seeds)),
-            "agent": tuned(self.agent),
-            "env": tuned(self.env),
+            "point": tune.grid_search(list(range(len(points)))),
+            "points": points,
+            "agent": gridded(self.agent),
+            "env": gridded(self.env),
             "algo": self.algo,
             "profile": self.profile,
             "train": dict(self.train),
@@ -125,6 +145,15 @@ class SweepSpec:
             "max_episode_steps": self.max_episode_steps,
             "runs_root": runs_root,
         }
+
+
+def trial_values(config: dict[str, Any]) -> dict[str, dict[str, Any]]:
+    """A trial's `agent` and `env` field values: its grid values plus its drawn point's."""
+    tables = {"agent": dict(config["agent"]), "env": dict(config["env"])}
+    for key, value in config["points"][config["point"]].items():
+        table, name = key.split(".", 1)
+        tables[table][name] = value
+    return tables
 
 
 def load_sweep(path: Path) -> SweepSpec:
@@ -157,6 +186,11 @@ def load_sweep(path: Path) -> SweepSpec:
         raise UserError(f"{path}: [sweep].profile: expected 'paper' or 'tuned', got {profile!r}")
     seeds = _seeds(path, sweep.get("seeds", 1))
     num_samples = _positive(path, "[sweep].num_samples", sweep.get("num_samples", 1))
+    sample_seed = sweep.get("sample_seed", 0)
+    if isinstance(sample_seed, bool) or not isinstance(sample_seed, int) or sample_seed < 0:
+        raise UserError(
+            f"{path}: [sweep].sample_seed: expected an integer >= 0, got {sample_seed!r}"
+        )
     scheduler = _typed(path, "[sweep].scheduler", sweep.get("scheduler", "fifo"), str)
     if scheduler not in SCHEDULERS:
         raise UserError(
@@ -209,6 +243,7 @@ def load_sweep(path: Path) -> SweepSpec:
         profile=profile,
         seeds=seeds,
         num_samples=num_samples,
+        sample_seed=sample_seed,
         scheduler=scheduler,
         grace_period=grace,
         reduction_factor=reduction,

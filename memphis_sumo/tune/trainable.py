@@ -34,12 +34,14 @@ def build_run(config: dict[str, Any]):
     from memphis_sumo.agents.envs import env_factories
     from memphis_sumo.agents.train import TrainConfig
     from memphis_sumo.config import from_dict, to_dict
+    from memphis_sumo.tune.space import trial_values
 
-    agent_values = dict(config["agent"])
+    values = trial_values(config)
+    agent_values = values["agent"]
     algo = agent_values.pop("algo", config["algo"])
     base = to_dict(make_config(algo, config["profile"]))
     agent = from_dict(AgentConfig, {**base, **agent_values}, "trial agent config")
-    env = dict(config["env"])
+    env = values["env"]
     scenario = None if config["scenario"] is None else Path(config["scenario"])
     overrides = {"random_spawn": True, **env}
     if config["max_episode_steps"] is not None:
