@@ -290,3 +290,38 @@ def test_compare_on_ray_gives_the_sequential_runs_results(tmp_path):
             for d in (local, ray)
         ]  # every column but elapsed_s (the last)
         assert rows[0] == rows[1] and len(rows[0]) == 5
+
+
+def test_asha_acts_on_the_periodic_evaluations(tmp_path):
+    """`scheduler = "asha"`: one Tune iteration per periodic evaluation, up to all of a trial's."""
+    from ray.tune.schedulers import ASHAScheduler
+
+    from memphis_sumo.tune.runner import _scheduler
+    from memphis_sumo.tune.space import load_sweep
+
+    path = sweep_file(tmp_path, "asha", steps=1200)
+    path.write_text(path.read_text().replace("[sweep]\n", '[sweep]\nscheduler = "asha"\n'))
+    spec = load_sweep(path)
+    scheduler = _scheduler(spec)
+    assert isinstance(scheduler, ASHAScheduler)
+    assert spec.max_evaluations() == 1200 // 300 + 1  # periodic ones and the final one
+    assert scheduler._time_attr == "training_iteration" and scheduler._max_t == 5
+    assert _scheduler(load_sweep(sweep_file(tmp_path, "fifo"))) is None
+
+
+def test_the_seeds_of_a_random_point_share_its_values(tmp_path):
+    """Random fields are drawn once per sample (from sample_seed), then crossed with the seeds,
+    so the best config's mean over seeds averages runs of one config."""
+    from memphis_sumo.tune.space import load_sweep
+
+    agent = "learning_rate = { loguniform = [1e-4, 1e-2] }\nbatch_size = { choice = [32, 64] }"
+    path = sweep_file(tmp_path, "rand", seeds="[0, 1]", agent=agent)
+    path.write_text(path.read_text().replace("[sweep]\n", "[sweep]\nnum_samples = 3\n"))
+    spec = load_sweep(path)
+    points = spec.points()
+    assert len(points) == 3 and points == load_sweep(path).points()  # reproducible
+    assert all(1e-4 <= p["agent.learning_rate"] <= 1e-2 for p in points)
+    assert {p["agent.batch_size"] for p in points} <= {32, 64}
+    assert len({p["agent.learning_rate"] for p in points}) == 3
+    space = spec.param_space(None)
+    assert space["points"] == points and "learning_rate" not in space["agent"]

@@ -48,6 +48,7 @@ def run_specs_on_ray(
         tuner = tune.Tuner(
             tune.with_resources(tune.with_parameters(_trial, specs=by_name, run=run), {"cpu": 1}),
             param_space={"run": tune.grid_search(list(by_name))},
+            tune_config=tune.TuneConfig(reuse_actors=True),  # no new process per run
             run_config=tune.RunConfig(
                 name=tuner_name,
                 storage_path=str(storage),

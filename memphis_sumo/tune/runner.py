@@ -1,9 +1,10 @@
 """Run a sweep on Ray Tune (a local Ray, or a cluster) and write its report.
 
 Without an address a local Ray starts in this process with this machine's cores; each trial
-takes one CPU (libsumo allows one simulation per process, and every trial is its own worker
-process). A failed trial is reported with its error and the others go on; Ctrl-C stops the
-sweep with its state saved, and `resume=True` continues it (Tune's restore) without rerunning
+takes one CPU (libsumo allows one simulation per process, so a trial is one worker process;
+Tune reuses that process for the next trial, so imports and the track load are paid once per
+CPU). A failed trial is reported with its error and the others go on; Ctrl-C stops the sweep
+with its state saved, and `resume=True` continues it (Tune's restore) without rerunning
 finished trials. The report (`report.md`, `results.json`, `scores.png`) lists every trial and
 the best config (highest mean over seeds of each trial's best evaluation score).
 """
@@ -21,7 +22,7 @@ from typing import Any
 
 from memphis_sumo.atomic import atomic_directory
 from memphis_sumo.errors import UserError
-from memphis_sumo.tune.space import SweepSpec
+from memphis_sumo.tune.space import SweepSpec, trial_values
 
 OBJECT_STORE_BYTES = 100 * 2**20  # trials pass only small configs and metrics through Ray
 
@@ -148,9 +149,9 @@ def run_sweep(
                 tune_config=tune.TuneConfig(
                     metric="score",
                     mode="max",
-                    num_samples=spec.num_samples,
                     scheduler=_scheduler(spec),
                     trial_name_creator=_trial_name,
+                    reuse_actors=True,  # a worker process trains trial after trial (warm)
                 ),
                 run_config=tune.RunConfig(
                     name=spec.name,
@@ -194,8 +195,9 @@ def _scheduler(spec: SweepSpec) -> Any:
 def _row(result: Any, status: str, spec: SweepSpec) -> dict[str, Any]:
     """One trial as plain data: its searched values, seed, scores and error."""
     config = result.config
+    values = trial_values(config)
     params = {
-        key: config[key.split(".")[0]][key.split(".", 1)[1]] for key in sorted(spec.searched())
+        key: values[key.split(".")[0]][key.split(".", 1)[1]] for key in sorted(spec.searched())
     }
     df = result.metrics_dataframe
     curve: list[tuple[float, float]] = []
@@ -261,6 +263,7 @@ def write_report(
             "profile": spec.profile,
             "seeds": list(spec.seeds),
             "num_samples": spec.num_samples,
+            "sample_seed": spec.sample_seed,
             "scheduler": spec.scheduler,
             "train": spec.train,
             "experiment": experiment,

@@ -3,8 +3,10 @@
 `sweep_trial` trains one point of a sweep's space (its own run directory: config.json,
 episodes.csv, tb/, last.pt, best.pt) and reports every periodic greedy evaluation to Tune, which
 is what a scheduler such as ASHA acts on. A trial restarted by a resumed sweep continues its
-run directory from last.pt.
-(`engine` holds the trial of a compare run.)
+run directory from last.pt. Run directories live under `<storage>/<sweep>/runs/<trial id>/` when
+the storage is a path (shared by all nodes on a cluster); with a URI they are the trial's
+working directory, uploaded by Tune as the trial's `run/` artifact. (`engine` holds the trial
+of a compare run.)
 """
 
 from __future__ import annotations
@@ -32,12 +34,14 @@ def build_run(config: dict[str, Any]):
     from memphis_sumo.agents.train import TrainConfig
     from memphis_sumo.config import from_dict, to_dict
     from memphis_sumo.scenario import env_factories
+    from memphis_sumo.tune.space import trial_values
 
-    agent_values = dict(config["agent"])
+    values = trial_values(config)
+    agent_values = values["agent"]
     algo = agent_values.pop("algo", config["algo"])
     base = to_dict(make_config(algo, config["profile"]))
     agent = from_dict(AgentConfig, {**base, **agent_values}, "trial agent config")
-    env = dict(config["env"])
+    env = values["env"]
     scenario = None if config["scenario"] is None else Path(config["scenario"])
     overrides = {"random_spawn": True, **env}
     if config["max_episode_steps"] is not None:
