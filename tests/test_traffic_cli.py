@@ -188,3 +188,23 @@ def test_sumo_that_cannot_start_is_one_line_exit_1(quick_light, capsys, monkeypa
     assert rc == 1
     assert err[-1].startswith("memphis-sumo traffic: error: SUMO cannot start this scenario")
     assert "Traceback" not in "\n".join(err)
+
+
+def test_evaluate_scenario_with_traffic_reports_the_traffic_metrics(tmp_path, quick_light):
+    out = tmp_path / "eval.json"
+    argv = ["evaluate", "--model", str(model_file(tmp_path, 7)), "--scenario", str(quick_light),
+            "--episodes", "2", "--json", str(out)]  # fmt: skip
+    assert main(argv) == 0
+    summary = json.loads(out.read_text())
+    assert summary["episodes"] == 2 and summary["seed"] == 20_000
+    for key in ("lap_completion_rate", "collisions_vehicle_per_km", "collisions_road_per_km",
+                "red_light_violations", "mean_speed_mps", "min_ttc_s", "crashes_per_km",
+                "lap_time_vs_sumo_driver", "max_vehicles_running"):  # fmt: skip
+        assert key in summary
+    crashes = [ep["collision"] is not None for ep in summary["per_episode"]]
+    assert summary["crashes"] == sum(crashes)
+    assert [ep["seed"] for ep in summary["per_episode"]] == [20_000, 20_001]
+    driver = summary["sumo_driver"]  # SUMO's own driver, one lap per episode seed
+    assert driver["laps"] == 2 and driver["collisions"] == 0
+    assert driver["lap_completion_rate"] == 1.0 and driver["mean_lap_time_s"] > 100
+    assert summary["mean_speed_mps"] == pytest.approx(8.0)  # the track env's constant speed

@@ -17,7 +17,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
             "Run greedy episodes of a checkpoint (best.pt or last.pt of a run) from random "
             "spawns on the circuit, print a table, and optionally write the summary as JSON "
             "(mean_reward, std_reward, lap_completion_rate, mean_progress, crashes_per_km, "
-            "episodes, per_episode). An episode ends on a crash, the time limit, or a lap."
+            "episodes, per_episode). An episode ends on a crash, the time limit, or a lap. "
+            "With a scenario that has SUMO traffic, the summary holds the traffic metrics too "
+            "(as `memphis-sumo traffic` reports them): lap completion, vehicle and road "
+            "collisions per km, red-light violations, mean speed, lap time against SUMO's "
+            "own driver on the same route and traffic, minimum time-to-collision."
         ),
     )
     p.add_argument("--model", type=Path, required=True, help="checkpoint file (.pt)")
@@ -40,6 +44,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         type=int,
         default=None,
         help="track env time limit in steps (default: the env's, 3000; a lap is ~1800)",
+    )
+    p.add_argument(
+        "--no-sumo-driver",
+        action="store_true",
+        help="scenarios with traffic: skip the SUMO-driver laps (one per episode seed) that "
+        "the lap-time ratio compares against",
     )
     p.set_defaults(func=run)
 
@@ -72,11 +82,57 @@ def run(args: argparse.Namespace) -> int:
             f"{args.model}: model was trained for {policy.obs_size} sensors, but the "
             f"environment observes {obs_size}"
         )
-    summary = summarise(evaluate_policy(policy, env, args.episodes, args.seed, progress_bar=True))
-    env.close()
-    summary = {"model": str(args.model), "algo": policy.name, "seed": args.seed, **summary}
-    print(evaluation_table(summary))
+    if getattr(env.unwrapped, "traffic", None) is not None:
+        summary = _evaluate_in_traffic(args, policy, env)
+    else:
+        try:
+            results = evaluate_policy(policy, env, args.episodes, args.seed, progress_bar=True)
+        finally:
+            env.close()
+        summary = {"model": str(args.model), "algo": policy.name, "seed": args.seed}
+        summary.update(summarise(results))
+        print(evaluation_table(summary))
     if args.json is not None:
         atomic_write_json(args.json, summary)
         print(f"wrote {args.json}")
     return 0
+
+
+def _evaluate_in_traffic(args: argparse.Namespace, policy, env) -> dict:
+    """The evaluation in SUMO traffic: the same episodes through `experiments.traffic_runs`,
+    the evaluation keys (crashes, crashes_per_km, mean_steps) plus the traffic metrics."""
+    from memphis_sumo.errors import UserError
+    from memphis_sumo.experiments.traffic_runs import evaluate_in_traffic
+    from memphis_sumo.report.traffic_report import traffic_table
+
+    try:
+        n_actions = int(env.action_space.n)
+        model_actions = getattr(getattr(policy, "net", None), "n_actions", 3)
+        if model_actions != n_actions:
+            raise UserError(
+                f"{args.model}: model has {model_actions} actions, but the environment "
+                f"takes {n_actions}"
+            )
+        summary = evaluate_in_traffic(
+            policy,
+            env,
+            args.episodes,
+            args.seed,
+            sumo_driver=not args.no_sumo_driver,
+            model=str(args.model),
+            algo=policy.name,
+            scenario=str(args.scenario),
+            backend=env.unwrapped.traffic.backend,
+        )
+    finally:
+        env.close()
+    episodes = summary["per_episode"]
+    crashes = sum(ep["collision"] is not None for ep in episodes)
+    km = summary["distance_km"]
+    summary.update(
+        crashes=crashes,
+        crashes_per_km=crashes / km if km > 0 else float("nan"),
+        mean_steps=sum(ep["steps"] for ep in episodes) / len(episodes),
+    )
+    print(traffic_table(summary))
+    return summary

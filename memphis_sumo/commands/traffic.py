@@ -113,7 +113,7 @@ def run(args: argparse.Namespace) -> int:
     from memphis_sumo.atomic import atomic_write_json
     from memphis_sumo.checks import check_seed
     from memphis_sumo.errors import UserError
-    from memphis_sumo.experiments.traffic_runs import run_traffic_episodes, summarise_traffic
+    from memphis_sumo.experiments.traffic_runs import evaluate_in_traffic
     from memphis_sumo.outputs import check_output_file
     from memphis_sumo.report.traffic_report import traffic_table
     from memphis_sumo.report.video import check_video_path
@@ -160,25 +160,19 @@ def run(args: argparse.Namespace) -> int:
             f"on {env.traffic.backend} (each episode starts after {env.traffic.warmup_s:g} s "
             "of warm-up traffic, simulated once per seed and cached) ..."
         )
-        results, steps_per_s = run_traffic_episodes(
-            agent, env, args.episodes, args.seed, video=args.video
+        summary = evaluate_in_traffic(
+            agent,
+            env,
+            args.episodes,
+            args.seed,
+            sumo_driver=args.sumo_driver,
+            video=args.video,
+            scenario=str(args.scenario),
+            policy=str(args.model) if args.model is not None else args.policy,
+            backend=env.traffic.backend,
         )
-        driver = None
-        if args.sumo_driver:
-            from memphis_sumo.experiments.sumo_driver import run_sumo_driver
-
-            driver = [run_sumo_driver(env, args.seed + k) for k in range(args.episodes)]
     finally:
         env.close()
-    summary = summarise_traffic(
-        results,
-        driver,
-        scenario=str(args.scenario),
-        policy=str(args.model) if args.model is not None else args.policy,
-        backend=env.traffic.backend,
-        seed=args.seed,
-        env_steps_per_s=steps_per_s,
-    )
     print(traffic_table(summary))
     if args.video is not None:
         print(f"wrote {args.video}")

@@ -196,3 +196,30 @@ def summarise_traffic(
         lap = summary["mean_lap_time_s"]
         summary["lap_time_vs_sumo_driver"] = lap / driver_lap if lap and driver_lap else None
     return summary
+
+
+def evaluate_in_traffic(
+    policy: Policy,
+    env: gym.Env,
+    episodes: int,
+    seed: int,
+    /,
+    *,
+    sumo_driver: bool = True,
+    video: Path | None = None,
+    progress_bar: bool = True,
+    **meta: Any,
+) -> dict[str, Any]:
+    """`run_traffic_episodes`, then (with `sumo_driver`) one lap of SUMO's own driver per
+    episode seed in the same traffic, summarised together: what `memphis-sumo traffic` and
+    `memphis-sumo evaluate --scenario` (a scenario with traffic) report; `meta` (scenario,
+    policy, backend, ...) goes into the summary as given."""
+    from memphis_sumo.experiments.sumo_driver import run_sumo_driver
+
+    results, steps_per_s = run_traffic_episodes(
+        policy, env, episodes, seed, video=video, progress_bar=progress_bar
+    )
+    driver = None
+    if sumo_driver:
+        driver = [run_sumo_driver(env.unwrapped, seed + k) for k in range(episodes)]
+    return summarise_traffic(results, driver, seed=seed, env_steps_per_s=steps_per_s, **meta)
