@@ -116,10 +116,13 @@ def make_traffic_vector_env(
     seed: int = 0,
     context: str = "spawn",
     **overrides: Any,
-) -> gym.vector.AsyncVectorEnv:
-    """`num_envs` traffic envs in subprocesses (libsumo holds one simulation per process);
-    env i seeds SUMO with `seed + i`. Workers start by 'spawn', so no SUMO state is ever
-    inherited by fork; gymnasium's AsyncVectorEnv autoreset conventions apply."""
+) -> gym.vector.VectorEnv:
+    """`num_envs` traffic envs in worker processes (libsumo holds one simulation per process),
+    so training scales with cores; env i seeds SUMO with `seed + i`. Workers start by 'spawn',
+    so no SUMO state is ever inherited by fork; a killed worker is restarted and its episode
+    ended (`envs.traffic_vector.RestartingVectorEnv`); gymnasium's next-step autoreset."""
+    from memphis_sumo.envs.traffic_vector import RestartingVectorEnv
+
     if num_envs < 1:
         raise UserError(f"num_envs: expected >= 1, got {num_envs}")
     if isinstance(scenario, Path):
@@ -128,7 +131,7 @@ def make_traffic_vector_env(
         functools.partial(_make_worker_env, scenario, i, seed, dict(overrides))
         for i in range(num_envs)
     ]
-    return gym.vector.AsyncVectorEnv(fns, context=context)
+    return RestartingVectorEnv(fns, context=context)
 
 
 def env_factories(

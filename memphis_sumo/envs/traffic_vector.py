@@ -1,0 +1,221 @@
+"""Traffic envs in worker processes, one SUMO each (libsumo holds one simulation per process),
+that survive a worker's death.
+
+gymnasium's AsyncVectorEnv dies with its first dead worker (a killed libsumo process ends the
+whole training run in a multiprocessing traceback). Here a worker that is gone (its pipe
+broke, or its process exited) is started again: its episode ends (truncated, with
+`info['worker_restarted']`, reward 0 and the last observation it sent, so the stored
+transition bootstraps from where it was) and the fresh worker's reset observation is what the
+next step returns for it, as gymnasium's next-step autoreset does. Errors raised inside an env
+are not deaths: they are re-raised here, as AsyncVectorEnv does.
+"""
+
+from __future__ import annotations
+
+import logging
+import multiprocessing as mp
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium.vector.utils import batch_space
+
+log = logging.getLogger(__name__)
+
+_DEAD = (EOFError, BrokenPipeError, ConnectionResetError, OSError)
+_CLOSE_TIMEOUT_S = 10.0
+
+
+class WorkerError(RuntimeError):
+    """An exception raised inside a worker's env (its type and message)."""
+
+
+def _worker(remote: Any, env_fn: Callable[[], gym.Env]) -> None:
+    """The worker's loop: build the env, then answer (command, data) messages."""
+    env = None
+    try:
+        env = env_fn()
+        while True:
+            cmd, data = remote.recv()
+            try:
+                if cmd == "step":
+                    remote.send(("ok", env.step(data)))
+                elif cmd == "reset":
+                    remote.send(("ok", env.reset(**data)))
+                elif cmd == "spaces":
+                    remote.send(("ok", (env.observation_space, env.action_space)))
+                elif cmd == "close":
+                    break
+            except Exception as exc:  # an env error: report it, the parent raises
+                remote.send(("error", f"{type(exc).__name__}: {exc}"))
+    except (KeyboardInterrupt, EOFError):
+        pass
+    finally:
+        if env is not None:
+            env.close()
+        remote.close()
+
+
+class RestartingVectorEnv(gym.vector.VectorEnv):
+    """`len(env_fns)` envs, each in its own 'spawn' worker process; a dead worker is restarted
+    (`restarts` counts them) and its episode ends. Next-step autoreset, infos batched as
+    gymnasium's vector envs do (`key` and `_key` arrays)."""
+
+    metadata = {"autoreset_mode": gym.vector.AutoresetMode.NEXT_STEP}
+
+    def __init__(self, env_fns: Sequence[Callable[[], gym.Env]], context: str = "spawn") -> None:
+        self.env_fns = list(env_fns)
+        self.num_envs = len(self.env_fns)
+        self._ctx = mp.get_context(context)
+        self._procs: list[Any] = [None] * self.num_envs
+        self._remotes: list[Any] = [None] * self.num_envs
+        for i in range(self.num_envs):
+            self._start(i)
+        self.single_observation_space, self.single_action_space = self._call(0, "spaces", None)
+        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
+        self.action_space = batch_space(self.single_action_space, self.num_envs)
+        self._autoreset = np.zeros(self.num_envs, dtype=bool)
+        self._pending: list[tuple[np.ndarray, dict[str, Any]] | None] = [None] * self.num_envs
+        self._last_obs: list[np.ndarray | None] = [None] * self.num_envs
+        self.restarts = 0
+        self.closed = False
+
+    # -- workers ------------------------------------------------------------------------------
+    def worker_pids(self) -> list[int]:
+        return [p.pid for p in self._procs]
+
+    def _start(self, i: int) -> None:
+        parent, child = self._ctx.Pipe()
+        proc = self._ctx.Process(target=_worker, args=(child, self.env_fns[i]), daemon=True)
+        proc.start()
+        child.close()
+        self._procs[i], self._remotes[i] = proc, parent
+
+    def _restart(self, i: int) -> tuple[np.ndarray, dict[str, Any]]:
+        """Replace dead worker i and reset its env: the fresh reset's (obs, info)."""
+        self.restarts += 1
+        old = self._procs[i]
+        try:
+            self._remotes[i].close()
+        except OSError:  # pragma: no cover - already broken
+            pass
+        old.join(timeout=1.0)
+        log.warning(
+            "traffic worker %d (pid %s) died (exit code %s); restarting it, its episode ends",
+            i, old.pid, old.exitcode,
+        )  # fmt: skip
+        self._start(i)
+        return self._call(i, "reset", {})
+
+    def _send(self, i: int, cmd: str, data: Any) -> bool:
+        try:
+            self._remotes[i].send((cmd, data))
+            return True
+        except _DEAD:
+            return False
+
+    def _recv(self, i: int) -> tuple[bool, Any]:
+        try:
+            status, payload = self._remotes[i].recv()
+        except _DEAD:
+            return False, None
+        if status == "error":
+            raise WorkerError(f"traffic worker {i}: {payload}")
+        return True, payload
+
+    def _call(self, i: int, cmd: str, data: Any) -> Any:
+        """One command to worker i and its answer (a fresh worker may not die: that raises)."""
+        if self._send(i, cmd, data):
+            alive, payload = self._recv(i)
+            if alive:
+                return payload
+        raise WorkerError(
+            f"traffic worker {i} died while starting (exit code {self._procs[i].exitcode})"
+        )
+
+    # -- gymnasium API --------------------------------------------------------------------------
+    def reset(
+        self, *, seed: int | Sequence[int | None] | None = None, options: dict | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        seeds = (
+            [None if seed is None else seed + i for i in range(self.num_envs)]
+            if seed is None or isinstance(seed, int)
+            else list(seed)
+        )
+        answers: list[tuple[np.ndarray, dict[str, Any]] | None] = [None] * self.num_envs
+        for i in range(self.num_envs):
+            data = {"seed": seeds[i], "options": options}
+            if not self._send(i, "reset", data):
+                answers[i] = self._restart(i)
+        for i in range(self.num_envs):
+            if answers[i] is None:
+                alive, answer = self._recv(i)
+                answers[i] = answer if alive else self._restart(i)
+        self._autoreset[:] = False
+        self._pending = [None] * self.num_envs
+        return self._batch_reset(answers)
+
+    def step(
+        self, actions: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+        actions = np.asarray(actions)
+        sent = np.zeros(self.num_envs, dtype=bool)
+        restarted = np.zeros(self.num_envs, dtype=bool)
+        results: list[Any] = [None] * self.num_envs
+        for i in range(self.num_envs):
+            if self._autoreset[i] and self._pending[i] is not None:
+                obs, info = self._pending[i]  # a restarted worker's fresh reset
+                self._pending[i] = None
+                results[i] = (obs, 0.0, False, False, info)
+            elif self._autoreset[i]:
+                sent[i] = self._send(i, "reset", {})
+            else:
+                sent[i] = self._send(i, "step", actions[i].item() if actions.ndim else actions)
+            if results[i] is None and not sent[i]:
+                restarted[i] = True
+        for i in range(self.num_envs):
+            if sent[i]:
+                alive, answer = self._recv(i)
+                if not alive:
+                    restarted[i] = True
+                elif self._autoreset[i]:
+                    results[i] = (answer[0], 0.0, False, False, answer[1])
+                else:
+                    results[i] = answer
+            if restarted[i] and self._autoreset[i]:  # died between episodes: the reset
+                obs, info = self._restart(i)
+                results[i] = (obs, 0.0, False, False, {**info, "worker_restarted": True})
+            elif restarted[i]:  # died mid-episode: the episode ends where it was
+                self._pending[i] = self._restart(i)
+                last = self._last_obs[i]
+                obs = last if last is not None else self._pending[i][0]
+                results[i] = (obs, 0.0, False, True, {"worker_restarted": True})
+        obs = np.stack([r[0] for r in results])
+        rewards = np.array([r[1] for r in results], dtype=np.float64)
+        terminated = np.array([r[2] for r in results], dtype=bool)
+        truncated = np.array([r[3] for r in results], dtype=bool)
+        infos: dict[str, Any] = {}
+        for i, r in enumerate(results):
+            infos = self._add_info(infos, r[4], i)
+            self._last_obs[i] = r[0]
+        self._autoreset = terminated | truncated
+        return obs, rewards, terminated, truncated, infos
+
+    def _batch_reset(self, answers) -> tuple[np.ndarray, dict[str, Any]]:
+        infos: dict[str, Any] = {}
+        for i, (obs, info) in enumerate(answers):
+            infos = self._add_info(infos, info, i)
+            self._last_obs[i] = obs
+        return np.stack([a[0] for a in answers]), infos
+
+    def close_extras(self, **kwargs: Any) -> None:
+        """Ask every worker to close its env (SUMO with it), then make sure it is gone."""
+        for i in range(self.num_envs):
+            self._send(i, "close", None)
+        for proc, remote in zip(self._procs, self._remotes, strict=True):
+            proc.join(timeout=_CLOSE_TIMEOUT_S)
+            if proc.is_alive():  # pragma: no cover - a worker stuck in SUMO
+                proc.terminate()
+                proc.join(timeout=1.0)
+            remote.close()

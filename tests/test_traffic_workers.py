@@ -1,0 +1,95 @@
+"""Traffic envs in worker processes (one SUMO each): a killed worker is restarted, its episode
+ends, and training goes on."""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import signal
+
+import numpy as np
+import pytest
+
+from memphis_sumo import paths
+from memphis_sumo.cli import main
+from memphis_sumo.envs.actions import STRAIGHT
+from memphis_sumo.scenario import factories, load_scenario, make_traffic_vector_env
+
+LIGHT = paths.SCENARIOS_DIR / "light_traffic.toml"
+
+
+@pytest.fixture(scope="module")
+def scenario():
+    s = load_scenario(LIGHT)
+    return dataclasses.replace(s, traffic=dataclasses.replace(s.traffic, warmup_s=30.0))
+
+
+def _gone(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return True
+    return False
+
+
+def test_a_killed_worker_is_restarted_and_its_episode_ends(scenario):
+    vec = make_traffic_vector_env(scenario, 2, seed=20)
+    try:
+        obs, _ = vec.reset(seed=[1, 2])
+        straight = np.array([STRAIGHT, STRAIGHT])
+        for _ in range(3):
+            obs, *_ = vec.step(straight)
+        killed, other = vec.worker_pids()
+        os.kill(killed, signal.SIGKILL)
+        before = obs.copy()
+        obs, rewards, terminated, truncated, infos = vec.step(straight)
+        assert truncated[0] and not terminated[0] and rewards[0] == 0.0
+        assert infos["worker_restarted"][0] and not infos["_worker_restarted"][1]
+        assert np.array_equal(obs[0], before[0])  # the episode ends where it was
+        assert vec.restarts == 1 and vec.worker_pids()[1] == other
+        assert vec.worker_pids()[0] != killed
+        # next-step autoreset: the restarted worker's fresh episode, the other env unaffected
+        obs, rewards, terminated, truncated, infos = vec.step(straight)
+        assert rewards[0] == 0.0 and not (terminated[0] or truncated[0])
+        assert infos["steps"][0] == 0 and not infos["sumo_error"].any()
+        obs, rewards, terminated, truncated, infos = vec.step(straight)
+        assert infos["steps"][0] == 1 and (infos["sumo_running"] > 0).all()
+        assert vec.restarts == 1
+        pids = vec.worker_pids()
+    finally:
+        vec.close()
+    assert all(_gone(pid) for pid in pids)
+
+
+def test_training_goes_on_when_a_worker_is_killed(tmp_path, scenario, monkeypatch):
+    """`train --scenario ... --num-envs 2` with worker 0 killed on the 8th step."""
+    made = []
+    real = factories.make_traffic_vector_env
+
+    def killing(*args, **kwargs):
+        vec = real(*args, **kwargs)
+        step, calls = vec.step, [0]
+
+        def step_and_kill(actions):
+            calls[0] += 1
+            if calls[0] == 8:
+                os.kill(vec.worker_pids()[0], signal.SIGKILL)
+            return step(actions)
+
+        vec.step = step_and_kill
+        made.append(vec)
+        return vec
+
+    monkeypatch.setattr(factories, "make_traffic_vector_env", killing)
+    text = LIGHT.read_text().replace('out = "../networks/', f'out = "{paths.NETWORKS_DIR}/')
+    path = tmp_path / "quick.toml"
+    path.write_text(text.replace("warmup_s = 180.0", "warmup_s = 30.0"))
+    out = tmp_path / "run"
+    argv = ["train", "--algo", "dqn", "--profile", "tuned", "--scenario", str(path),
+            "--num-envs", "2", "--episodes", "10", "--max-episode-steps", "40",
+            "--eval-every", "100000", "--eval-episodes", "0", "--confirm-episodes", "0",
+            "--out", str(out), "--no-progress"]  # fmt: skip
+    assert main(argv) == 0
+    assert len(made) == 1 and made[0].restarts == 1
+    rows = (out / "episodes.csv").read_text().strip().splitlines()
+    assert len(rows) == 1 + 10
