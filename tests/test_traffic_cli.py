@@ -208,3 +208,20 @@ def test_evaluate_scenario_with_traffic_reports_the_traffic_metrics(tmp_path, qu
     assert driver["laps"] == 2 and driver["collisions"] == 0
     assert driver["lap_completion_rate"] == 1.0 and driver["mean_lap_time_s"] > 100
     assert summary["mean_speed_mps"] == pytest.approx(8.0)  # the track env's constant speed
+
+
+def test_routes_naming_missing_edges_are_one_line(tmp_path, capsys, uofm_network):
+    from memphis_sumo.cli import main
+
+    routes = tmp_path / "broken.rou.xml"
+    routes.write_text('<routes><vehicle id="x" depart="0"><route edges="nope"/></vehicle></routes>')
+    scenario = tmp_path / "broken.toml"
+    scenario.write_text(
+        f'[network]\nnet_file = "{uofm_network.net_file}"\nroutes_file = "{routes}"\n'
+        '[track]\ncircuit = "campus_loop"\n[traffic]\nwarmup_s = 0.0\n'
+    )
+    code = main(["traffic", "--scenario", str(scenario), "--policy", "priority", "--episodes", "1"])
+    lines = capsys.readouterr().err.strip().splitlines()
+    err = [line for line in lines if "%|" not in line]  # the progress bar is not an error
+    assert code == 1 and len(err) == 1, err
+    assert "SUMO cannot start this scenario" in err[0] and "broken.rou.xml" in err[0]

@@ -23,7 +23,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
             "into a boolean drivable mask, and route a closed circuit through it (via points "
             "or edges, completed with shortest paths). Writes mask.png, track.json (resolution, "
             "geo-transform, circuit centreline) and preview.png into the output directory. "
-            "An up-to-date output is reused unless --force is given."
+            "An up-to-date output is reused unless --force is given. Then checks the track: "
+            "no enclosed holes in the road, and a corridor wider than the car (1.8 m) plus "
+            "0.3 m each side all along the circuit, with a warning naming where it is not."
         ),
     )
     p.add_argument(
@@ -39,7 +41,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         metavar="NAME",
         help="circuit name: looked up in the [[circuit]] tables of --circuits-file unless "
         "--via/--via-xy/--edges define it; 'none' for no circuit (network mode only) "
-        "(default: %(default)s)",
+        "(default: %(default)s; with --via/--via-xy/--edges <net>-<kind>-<digest>, e.g. "
+        "spreewaldring-edges-1a2b3c4d)",
     )
     p.add_argument(
         "--circuits-file",
@@ -126,7 +129,7 @@ def _pairs(text: str, option: str) -> tuple[tuple[float, float], ...]:
 def run(args: argparse.Namespace) -> int:
     from memphis_sumo.checks import check_number
     from memphis_sumo.outputs import check_output_dir
-    from memphis_sumo.track.build import RasteriseConfig, load_track, rasterise
+    from memphis_sumo.track.build import RasteriseConfig, load_track_dir, rasterise
 
     check_number(
         args.resolution, "--resolution", above=0, maximum=MAX_M_PER_PX, what="metres per pixel"
@@ -154,7 +157,7 @@ def run(args: argparse.Namespace) -> int:
     )
     started = time.perf_counter()
     out = rasterise(config, force=args.force, progress=True)
-    track = load_track(out)
+    track = load_track_dir(out)
     seconds = time.perf_counter() - started
     t = track.transform
     print(f"track: {out}")
@@ -165,6 +168,10 @@ def run(args: argparse.Namespace) -> int:
             f"{len(track.circuit.edges)} edges"
         )
     print(f"drivable: {track.mask.mean() * 100:.1f}% of pixels")
+    from memphis_sumo.track.check import check_track
+
+    for line in check_track(track.mask, t, track.circuit, track.georef).lines():
+        print(line)
     if track.approximate:
         print("note: the embedded map is approximate (hand-digitised), not an OSM export")
     print(f"time: {seconds:.2f} s")

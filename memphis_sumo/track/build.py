@@ -7,6 +7,7 @@ sha256, the circuit definition and the raster settings, and an up-to-date direct
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import logging
@@ -20,13 +21,13 @@ import numpy as np
 
 from memphis_sumo import paths
 from memphis_sumo.errors import UserError
-from memphis_sumo.track.circuit import Circuit, build_circuit
+from memphis_sumo.track.circuit import Circuit, build_circuit, custom_circuit_name
 from memphis_sumo.track.geo import GeoReference, GeoTransform
 from memphis_sumo.track.raster import DEFAULT_MAX_PIXELS, check_resolution
 
 log = logging.getLogger(__name__)
 
-TRACK_FORMAT = 1
+TRACK_FORMAT = 2  # 2: small holes filled, lanes mode, the track check (1 is rasterised again)
 DEFAULT_M_PER_PX = 0.5  # [m/px] a 3.2 m lane is ~6 px wide, the 2.9 km campus loop ~1500 px
 DEFAULT_MARGIN_M = 10.0  # [m] off-road border around the drivable area
 MASK_FILE = "mask.png"
@@ -202,7 +203,9 @@ def default_out(config: RasteriseConfig, net_file: Path) -> Path:
     return net_file.parent / "tracks" / f"{stem}-{config.mode}-{config.m_per_px:g}m"
 
 
-def cache_key(net_sha256: str, definition: dict[str, Any] | None, config: RasteriseConfig) -> str:
+def track_cache_key(
+    net_sha256: str, definition: dict[str, Any] | None, config: RasteriseConfig
+) -> str:
     payload = {
         "format": TRACK_FORMAT,
         "net_sha256": net_sha256,
@@ -250,15 +253,18 @@ def rasterise(
         total=5, desc="rasterise", unit="stage", disable=None if progress else True, leave=False
     ) as bar:  # disable=None: a bar only on a terminal, so errors stay one line
         net_file, approximate = _net_file(config)
+        if config.circuit == RasteriseConfig.circuit:  # the default name: say what it is
+            custom = custom_circuit_name(net_file, config.via, config.via_xy, config.edges)
+            config = dataclasses.replace(config, circuit=custom or config.circuit)
         definition = circuit_definition(config)
         net = read_net(net_file)
         bar.update()
         out = default_out(config, net_file)
-        check_output_dir(out, OUTPUT_KIND, inputs=[net_file, config.circuits_file])
-        key = cache_key(net.sha256, definition, config)
-        if not force and _cached(out, key):
+        key = track_cache_key(net.sha256, definition, config)
+        if not force and _cached(out, key):  # reading a cached track needs no write access
             log.debug("track %s is up to date", out)
             return out
+        check_output_dir(out, OUTPUT_KIND, inputs=[net_file, config.circuits_file])
 
         circuit = make_circuit(net, definition) if definition is not None else None
         bar.update()
@@ -328,7 +334,7 @@ def _track_document(config, net, net_file, circuit, transform, name, approximate
     return doc
 
 
-def load_track(directory: Path) -> Track:
+def load_track_dir(directory: Path) -> Track:
     """Load a track directory written by `rasterise`; missing or bad files are a UserError."""
     from PIL import Image, UnidentifiedImageError
 
@@ -370,4 +376,4 @@ def load_track(directory: Path) -> Track:
 def ensure_track(config: RasteriseConfig | None = None) -> Track:
     """The track for `config` (default: embedded map, campus_loop, circuit mode, 0.5 m/px),
     building the network and rasterising only if missing or stale."""
-    return load_track(rasterise(config or RasteriseConfig()))
+    return load_track_dir(rasterise(config or RasteriseConfig()))
