@@ -4,6 +4,7 @@ violations, the progress reward, SUMO's own collision check, the SUMO-driver bas
 from __future__ import annotations
 
 import dataclasses
+import math
 import subprocess
 import sys
 
@@ -167,3 +168,48 @@ def test_unknown_action_set_is_one_line(tmp_path):
     assert r.returncode == 2
     lines = [line for line in r.stderr.strip().splitlines() if "pyarrow" not in line]
     assert len(lines) == 1 and "action_set" in lines[0] and "fly" in lines[0], r.stderr
+
+
+def test_rate_steering_moves_the_ego_in_sumo_as_in_our_kinematics(scenario):
+    """The lanes scenarios steer by rate: LEFT, LEFT, STRAIGHT turn 6 + 12 + 12 degrees (the
+    level rises, STRAIGHT holds it), and the pose pushed to SUMO is the one the kernel steps to."""
+    from memphis_sumo.envs.actions import LEFT
+
+    env = _env(scenario)
+    try:
+        assert env.config.steering == "rate" and env.config.steer_levels == 3
+        _, info = env.reset(seed=3)
+        h0 = info["heading_rad"]
+        for a in (LEFT, LEFT, STRAIGHT):
+            *_, terminated, truncated, info = env.step(a + 3 * KEEP)
+            assert not (terminated or truncated)
+            fx, fy, angle = env._ego_front_m(*env.pose_px())
+            api = env.backend._api
+            assert api.vehicle.getAngle(EGO_ID) == pytest.approx(angle % 360.0, abs=1e-6)
+            x, y = api.vehicle.getPosition(EGO_ID)
+            assert abs(x - fx) < 0.05 and abs(y - fy) < 0.05
+        turned = math.degrees(math.remainder(info["heading_rad"] - h0, 2 * math.pi))
+        assert turned == pytest.approx(30.0, abs=1e-6)
+    finally:
+        env.close()
+
+
+def test_the_lane_keeping_rule_laps_light_traffic():
+    """`--policy speed-aware` on light_traffic_lanes (rate steering): seed 30001 is a lap
+    without a red-light violation, under the lane's speed limit, slower than SUMO's driver."""
+    from memphis_sumo.agents.evaluate import run_episode
+    from memphis_sumo.agents.lane_rule import LaneKeepingPolicy
+    from memphis_sumo.commands.traffic import speed_aware_policy
+
+    env = make_env(load_scenario(LANES))
+    try:
+        policy = speed_aware_policy(env)
+        assert isinstance(policy, LaneKeepingPolicy)
+        infos = []
+        episode = run_episode(policy, env, 30001, on_step=lambda e, k, info: infos.append(info))
+        assert episode.lap_completed and not episode.crashed
+        assert infos[-1]["red_light_violations"] == 0
+        speeds = [info["speed_mps"] for info in infos[1:]]
+        assert max(speeds) <= 14.0 and 4.0 < sum(speeds) / len(speeds) < 11.7
+    finally:
+        env.close()

@@ -59,7 +59,10 @@ def run_episode(
 ) -> EpisodeResult:
     """One greedy episode, the one episode runner of the package. `on_step(env, step, info)`
     is called after the reset (step 0) and after every step: frames of an rgb_array env, the
-    traffic figures of each step, ..."""
+    traffic figures of each step, ... A policy with a `reset()` method (a rule that counts
+    its own state) has it called before the episode."""
+    if hasattr(policy, "reset"):
+        policy.reset()
     obs, info = env.reset(seed=seed)
     reward_sum, steps = 0.0, 0
     lap = crashed = False

@@ -26,7 +26,7 @@ from memphis_sumo.envs.track_env import MemphisTrackEnv, TrackEnvConfig, resolve
 from memphis_sumo.envs.traffic_config import TrafficConfig
 from memphis_sumo.errors import UserError
 from memphis_sumo.sim import batch
-from memphis_sumo.sim.kinematics import STEER_SIGN, advance
+from memphis_sumo.sim.kinematics import STEER_SIGN, advance, steer_of
 from memphis_sumo.sim.rays import EMPTY_OBSTACLES
 from memphis_sumo.sumo.backend import (
     CONTEXT_VARS,
@@ -129,8 +129,7 @@ class MemphisTrafficEnv(MemphisTrackEnv):
         w = self.world
         self._base_step_px = float(w.kernel_params[batch.P_STEP_PX])
         self._yaw_step_rad = float(w.kernel_params[batch.P_YAW_STEP_RAD])
-        if w.kernel_params[batch.P_STEER_LEVELS] > 0:  # its ego prediction is the paper's car
-            raise UserError("traffic env: steering 'rate' is not supported; use 'paper'")
+        self._steer_levels = int(w.kernel_params[batch.P_STEER_LEVELS])  # > 0: "rate" steering
         # raster origin (m), scale and the car's half length (px) as Python floats, read
         # every step (cheaper than numpy scalars)
         self._x_min_m = float(w.x_min_m)
@@ -374,8 +373,13 @@ class MemphisTrafficEnv(MemphisTrackEnv):
         if self._sumo_error is None:
             s = w.state[0].tolist()  # Python floats: the pure-Python `advance` below is then
             p = w.kernel_params  # cheaper than a numba dispatch for one car
+            steer = _STEER[action]
+            if self._steer_levels > 0:  # "rate" steering: the level the kernel moves to
+                steer = steer_of.py_func(steer, int(w.istate[0, batch.STEER]), self._steer_levels)[
+                    0
+                ]
             nx, ny, nh = _advance(
-                s[batch.X], s[batch.Y], s[batch.H], _STEER[action],
+                s[batch.X], s[batch.Y], s[batch.H], steer,
                 float(p[batch.P_STEP_PX]), float(p[batch.P_YAW_STEP_RAD]),
             )  # fmt: skip
             try:

@@ -214,6 +214,10 @@ def track_cache_key(
         "m_per_px": config.m_per_px,
         "margin_m": config.margin_m,
     }
+    if config.mode == "lanes":  # lanes tracks drawn before the turn margin are made again
+        from memphis_sumo.track.lanes import TURN_MARGIN_M
+
+        payload["turn_margin_m"] = TURN_MARGIN_M
     return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()
 
 

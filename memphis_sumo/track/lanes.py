@@ -10,6 +10,7 @@ direction), this follows the net's side of the road, right-hand or netconvert `-
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
 
 import numpy as np
@@ -18,9 +19,20 @@ from memphis_sumo.track.circuit import Circuit, offset_polyline
 from memphis_sumo.track.netdata import Lane, NetData
 from memphis_sumo.track.raster import internal_lanes_between
 
+# The internal lanes of the turns are drawn this much wider on each side: a 3.2 m lane on a
+# right turn's ~5 m radius leaves the 4.5 x 1.8 m car (turning about its centre) ~0.5 m of play
+# once rasterised at 0.5 m/px, and even a pure-pursuit driver on the centreline clips those
+# corners; SUMO's own drivers also use some of the junction there.
+TURN_MARGIN_M = 0.5
+
 
 def _turn_lanes(net: NetData, a: str, b: str) -> list[Lane]:
-    return [lane for lane in internal_lanes_between(net, a, b) if lane.passenger]
+    """The passenger internal lanes of the turn from edge a to b, TURN_MARGIN_M wider a side."""
+    return [
+        dataclasses.replace(lane, width_m=lane.width_m + 2.0 * TURN_MARGIN_M)
+        for lane in internal_lanes_between(net, a, b)
+        if lane.passenger
+    ]
 
 
 def lane_parts(net: NetData, edges: Sequence[str]) -> tuple[list[Lane], list[np.ndarray]]:
