@@ -69,7 +69,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def speed_aware_policy(env):
-    """The speed-aware rule for a traffic env whose observation carries speed and signal."""
+    """The speed-aware rule for a traffic env whose observation carries speed and signal: the
+    lane-keeping rule with "rate" steering (the lanes scenarios), else the priority rule with
+    braking."""
     from memphis_sumo.agents.priority import SpeedAwarePriorityPolicy
     from memphis_sumo.errors import UserError
 
@@ -79,9 +81,15 @@ def speed_aware_policy(env):
             "--policy speed-aware: the scenario's [traffic] needs action_set = 'steer+speed', "
             "observe_speed = true and observe_signal = true"
         )
-    return SpeedAwarePriorityPolicy(
-        c.num_sensors, c.max_range_px * env.world.m_per_px, t.speed_norm_mps, t.signal_range_m
-    )
+    ray_range_m = c.max_range_px * env.world.m_per_px
+    if c.steering == "rate":  # the lane-keeping rule (agents/lane_rule.py)
+        from memphis_sumo.agents.lane_rule import LaneKeepingPolicy
+
+        return LaneKeepingPolicy(
+            c.num_sensors, c.sensor_spacing_deg, ray_range_m, t.speed_norm_mps,
+            t.signal_range_m, c.yaw_rate_deg_s, c.steer_levels, c.dt_s,
+        )  # fmt: skip
+    return SpeedAwarePriorityPolicy(c.num_sensors, ray_range_m, t.speed_norm_mps, t.signal_range_m)
 
 
 def load_agent(model: Path | None, policy: str | None, obs_size: int, n_actions: int, env=None):
@@ -113,7 +121,7 @@ def run(args: argparse.Namespace) -> int:
     from memphis_sumo.atomic import atomic_write_json
     from memphis_sumo.checks import check_seed
     from memphis_sumo.errors import UserError
-    from memphis_sumo.experiments.traffic_runs import run_traffic_episodes, summarise_traffic
+    from memphis_sumo.experiments.traffic_runs import evaluate_in_traffic
     from memphis_sumo.outputs import check_output_file
     from memphis_sumo.report.traffic_report import traffic_table
     from memphis_sumo.report.video import check_video_path
@@ -160,25 +168,19 @@ def run(args: argparse.Namespace) -> int:
             f"on {env.traffic.backend} (each episode starts after {env.traffic.warmup_s:g} s "
             "of warm-up traffic, simulated once per seed and cached) ..."
         )
-        results, steps_per_s = run_traffic_episodes(
-            agent, env, args.episodes, args.seed, video=args.video
+        summary = evaluate_in_traffic(
+            agent,
+            env,
+            args.episodes,
+            args.seed,
+            sumo_driver=args.sumo_driver,
+            video=args.video,
+            scenario=str(args.scenario),
+            policy=str(args.model) if args.model is not None else args.policy,
+            backend=env.traffic.backend,
         )
-        driver = None
-        if args.sumo_driver:
-            from memphis_sumo.experiments.sumo_driver import run_sumo_driver
-
-            driver = [run_sumo_driver(env, args.seed + k) for k in range(args.episodes)]
     finally:
         env.close()
-    summary = summarise_traffic(
-        results,
-        driver,
-        scenario=str(args.scenario),
-        policy=str(args.model) if args.model is not None else args.policy,
-        backend=env.traffic.backend,
-        seed=args.seed,
-        env_steps_per_s=steps_per_s,
-    )
     print(traffic_table(summary))
     if args.video is not None:
         print(f"wrote {args.video}")
