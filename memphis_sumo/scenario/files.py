@@ -3,8 +3,12 @@
     name = "rush_hour"
     [network]  # memphis_sumo.sumo.build.BuildConfig fields (built on demand, cached) ...
     [network]  # ... or any SUMO net: net_file = "...", routes_file = "..." (paths relative
-               #     to the scenario file)
-    [track]    # memphis_sumo.track.RasteriseConfig: circuit, mode, resolution
+               #     to the scenario file) ...
+    [network]  # ... or a netgenerate net: generate = {type = "spider", seed = 3, ...}
+               #     (memphis_sumo.sumo.generate.GenerateConfig, built on demand, cached)
+    [track]    # memphis_sumo.track.RasteriseConfig: circuit, mode, resolution; circuit =
+               #     "random" with random_seed, length_m = [min, max], random_count (a track
+               #     set makes one track per loop) samples loops (memphis_sumo.track.sampling)
     [env]      # memphis_sumo.envs.track_env.TrackEnvConfig: the ego car, sensors, reward
     [traffic]  # memphis_sumo.envs.traffic_config.TrafficConfig; absent/enabled=false: no SUMO
 
@@ -55,6 +59,16 @@ class ExternalNetwork:
 
 
 @dataclass(frozen=True)
+class RandomCircuit:
+    """`circuit = "random"` in [track]: loop `index` of `count` seeded random loops."""
+
+    seed: int = 0
+    length_m: tuple[float, float] = (800.0, 3000.0)
+    count: int = 1
+    index: int = 0
+
+
+@dataclass(frozen=True)
 class SumoFiles:
     """The files SUMO loads for a scenario, and when its traffic ends."""
 
@@ -74,6 +88,7 @@ class Scenario:
     track: Any  # RasteriseConfig (its net is the scenario's net)
     env: Any  # TrackEnvConfig without track (the scenario sets it)
     traffic: TrafficConfig | None
+    random_circuit: RandomCircuit | None = None
 
     @property
     def has_traffic(self) -> bool:
@@ -83,6 +98,10 @@ class Scenario:
         """The net and routes, building the network first if it is a (cached) build."""
         if isinstance(self.network, ExternalNetwork):
             return SumoFiles(self.network.net_file, self.network.routes_file, self.network.end_s)
+        from memphis_sumo.sumo.generate import GenerateConfig, generate_network
+
+        if isinstance(self.network, GenerateConfig):
+            return SumoFiles(generate_network(self.network), None, None)
         from memphis_sumo.sumo.build import build_network
 
         build = build_network(self.network, progress=progress)
@@ -90,14 +109,31 @@ class Scenario:
 
     def net_file(self) -> Path:
         """The SUMO net without building routes when it is an external one."""
-        if isinstance(self.network, ExternalNetwork):
-            return self.network.net_file
-        return Path(self.network.out) / f"{self.network.name}.net.xml"
+        return _net_path(self.network)
+
+    def track_config(self) -> Any:
+        """The RasteriseConfig, a random circuit resolved to its edges (needs the net)."""
+        if self.random_circuit is None:
+            return self.track
+        from memphis_sumo.track.netdata import read_net
+        from memphis_sumo.track.sampling import random_loops
+
+        rc = self.random_circuit
+        lo, hi = rc.length_m
+        net = read_net(self.net_file())
+        where = f"{self.path}: [track] circuit = 'random'"
+        try:
+            loops = random_loops(net, rc.count, rc.seed, lo, hi)
+        except UserError as exc:
+            raise UserError(f"{where}: {exc}") from None
+        stem = Path(self.net_file()).name.split(".")[0]
+        name = f"{self.name}-{stem}-random{rc.seed}-{rc.index}"
+        return dataclasses.replace(self.track, circuit=name, edges=loops[rc.index])
 
     def env_config(self) -> Any:
         """The TrackEnvConfig with the scenario's track (rasterised from the scenario's net)."""
         self.sumo_files()  # make sure the net exists before the track env rasterises it
-        return dataclasses.replace(self.env, track=self.track)
+        return dataclasses.replace(self.env, track=self.track_config())
 
     def traffic_config(self) -> TrafficConfig:
         return self.traffic if self.traffic is not None else TrafficConfig(enabled=False)
@@ -130,10 +166,28 @@ def _resolve(base: Path, value: Any) -> Any:
     return value
 
 
+def _net_path(network: Any) -> Path:
+    """The net file a scenario's network is (or will be, once built) at."""
+    if isinstance(network, ExternalNetwork):
+        return network.net_file
+    from memphis_sumo.sumo.generate import GenerateConfig, net_file
+
+    if isinstance(network, GenerateConfig):
+        return net_file(network)
+    return Path(network.out) / f"{network.name}.net.xml"
+
+
 def _network(data: Any, base: Path, where: str, stem: str) -> Any:
     if not isinstance(data, dict):
         raise UserError(f"{where}: expected a table, got {type(data).__name__}")
     data = dict(data)
+    if "generate" in data:
+        from memphis_sumo.sumo.generate import GenerateConfig
+
+        _check_keys(where, data, ("generate",))
+        if not isinstance(data["generate"], dict):
+            raise UserError(f"{where}.generate: expected a table like {{type = 'grid'}}")
+        return from_dict(GenerateConfig, data["generate"], f"{where}.generate")
     if "net_file" in data:
         for key in ("net_file", "routes_file"):
             if key in data:
@@ -156,6 +210,33 @@ def _network(data: Any, base: Path, where: str, stem: str) -> Any:
         # own build directory, so scenarios with different traffic do not rebuild each other
         config = dataclasses.replace(config, out=paths.NETWORKS_DIR / f"{config.name}-{stem}")
     return config
+
+
+RANDOM_KEYS = {"random_seed": "seed", "length_m": "length_m", "random_count": "count"}
+
+
+def _random_circuit(data: dict[str, Any], where: str) -> RandomCircuit | None:
+    """Pop the random-circuit keys from a [track] table (circuit = "random" needs them)."""
+    given = {RANDOM_KEYS[k]: data.pop(k) for k in list(data) if k in RANDOM_KEYS}
+    if data.get("circuit") != "random":
+        if given:
+            key = next(k for k, v in RANDOM_KEYS.items() if v in given)
+            raise UserError(f'{where}.{key}: only with circuit = "random"')
+        return None
+    for key in ("via", "via_xy", "edges", "circuits_file"):
+        if key in data:
+            raise UserError(f"{where}.{key}: a random circuit is sampled; remove this key")
+    rc = from_dict(RandomCircuit, given, where)
+    lo, hi = rc.length_m
+    if not (0 < lo <= hi and hi < float("inf")):
+        raise UserError(
+            f"{where}.length_m: expected [min, max] with 0 < min <= max, got {[lo, hi]}"
+        )
+    if not 0 <= rc.seed <= 2**31 - 1:
+        raise UserError(f"{where}.random_seed: expected 0..{2**31 - 1}, got {rc.seed}")
+    if not 1 <= rc.count <= 100:
+        raise UserError(f"{where}.random_count: expected 1..100, got {rc.count}")
+    return rc
 
 
 def _track(data: Any, net_file: Path, where: str) -> Any:
@@ -223,13 +304,28 @@ def _track_set(path: Path, data: dict[str, Any]) -> TrackSet:
         scenario = _scenario(track_path, track_data)
         if scenario.has_traffic:
             raise UserError(f"{where}: tracks: {track_path} has SUMO traffic (tracks are empty)")
-        tracks.append(scenario)
+        tracks.extend(_expand_random(scenario))
     names = [t.name for t in tracks]
     if len(set(names)) < len(names):
         twice = next(n for n in names if names.count(n) > 1)
         raise UserError(f"{where}: tracks: two tracks are named {twice!r}")
     description = data.get("description", "")
     return TrackSet(str(data.get("name", path.stem)), str(description), path, tuple(tracks))
+
+
+def _expand_random(scenario: Scenario) -> list[Scenario]:
+    """A track with `random_count = N` is N tracks in a track set: loops 0..N-1."""
+    rc = scenario.random_circuit
+    if rc is None or rc.count == 1:
+        return [scenario]
+    return [
+        dataclasses.replace(
+            scenario,
+            name=f"{scenario.name}-{i}",
+            random_circuit=dataclasses.replace(rc, index=i),
+        )
+        for i in range(rc.count)
+    ]
 
 
 def _scenario(path: Path, data: dict[str, Any]) -> Scenario:
@@ -242,12 +338,12 @@ def _scenario(path: Path, data: dict[str, Any]) -> Scenario:
             raise UserError(f"{where}: {key}: expected a string, got {value!r}")
     base = path.resolve().parent
     network = _network(data.get("network", {}), base, f"{where}: [network]", path.stem)
-    scenario_net = (
-        network.net_file
-        if isinstance(network, ExternalNetwork)
-        else Path(network.out) / f"{network.name}.net.xml"
-    )
-    track = _track(data.get("track", {}), scenario_net, f"{where}: [track]")
+    track_data = data.get("track", {})
+    random_circuit = None
+    if isinstance(track_data, dict):
+        track_data = dict(track_data)
+        random_circuit = _random_circuit(track_data, f"{where}: [track]")
+    track = _track(track_data, _net_path(network), f"{where}: [track]")
     env = _env(data.get("env", {}), f"{where}: [env]")
     traffic = None
     if "traffic" in data:
@@ -256,6 +352,8 @@ def _scenario(path: Path, data: dict[str, Any]) -> Scenario:
             raise UserError(
                 f"{where}: [traffic] needs [network].routes_file (no routes, no traffic)"
             )
+        if traffic.enabled and type(network).__name__ == "GenerateConfig":
+            raise UserError(f"{where}: [traffic] needs routes; a generated net has none")
     return Scenario(
         name=name,
         description=description,
@@ -264,4 +362,5 @@ def _scenario(path: Path, data: dict[str, Any]) -> Scenario:
         track=track,
         env=env,
         traffic=traffic,
+        random_circuit=random_circuit,
     )

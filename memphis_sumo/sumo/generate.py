@@ -1,0 +1,181 @@
+"""Generated networks: SUMO's `netgenerate` (grid, spider, random) as a network source.
+
+A scenario's `[network] generate = {type = "spider", seed = 3, ...}` names a `GenerateConfig`;
+`generate_network` builds it into `networks/netgen-<type>-<digest>/` with the same conventions
+as the OSM build (`memphis_sumo.sumo.build`): cached (same options + SUMO version -> the
+existing net is reused, keyed in build.json), atomic (built in a temporary sibling, renamed into
+place, with the owner marker) and serialised across processes. There is no traffic: generated
+nets are empty training tracks.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import logging
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal
+
+from memphis_sumo import paths
+from memphis_sumo.atomic import atomic_directory, strict_json
+from memphis_sumo.errors import UserError
+from memphis_sumo.sumo import locate
+
+log = logging.getLogger(__name__)
+
+OUTPUT_KIND = "generated network"
+MANIFEST_NAME = "build.json"
+NET_NAME = "net.net.xml"
+GENERATE_SCHEMA = 1  # bump when the argv below changes what netgenerate writes
+# netgenerate options every generated net gets, each with the reason (as in sumo.build)
+COMMON_OPTIONS: tuple[tuple[tuple[str, ...], str], ...] = (
+    (("--no-turnarounds.except-deadend",), "U-turns only at dead ends, as in the OSM build"),
+    (("--junctions.corner-detail", "5"), "smooth junction shapes (nicer rasterised kerbs)"),
+    (("--geometry.remove",), "fewer, longer edges"),
+)
+MAX_JUNCTIONS = 2500  # a grid of 50 x 50: far beyond a training track, bounds time and memory
+
+
+@dataclass(frozen=True)
+class GenerateConfig:
+    """One netgenerate network. Lengths in metres; `perturb_m` moves each junction by up to
+    that much in x and y (netgenerate's --perturb-x/y), turning right angles into any angle."""
+
+    type: Literal["grid", "spider", "random"] = "grid"
+    seed: int = 0  # netgenerate --seed (random nets and perturbation)
+    lanes: int = 1  # lanes per direction (-L)
+    speed_mps: float = 13.89  # -S
+    perturb_m: float = 0.0
+    grid_number: int = 4  # junctions per side (grid)
+    grid_length_m: float = 120.0
+    spider_arms: int = 6
+    spider_circles: int = 3
+    spider_radius_m: float = 80.0  # distance between the spider's circles
+    rand_iterations: int = 60  # random nets: edges netgenerate tries to add
+    rand_min_distance_m: float = 60.0
+    rand_max_distance_m: float = 200.0
+    rand_min_angle_deg: float = 45.0  # no sharper junction angles than this
+
+    def validate(self) -> None:
+        if self.type not in ("grid", "spider", "random"):
+            raise ValueError(f"type: expected 'grid', 'spider' or 'random', got {self.type!r}")
+        if not 0 <= self.seed <= 2**31 - 1:
+            raise ValueError(f"seed: expected 0..{2**31 - 1}, got {self.seed!r}")
+        if not 1 <= self.lanes <= 6:
+            raise ValueError(f"lanes: expected 1..6, got {self.lanes!r}")
+        for name in ("speed_mps", "grid_length_m", "spider_radius_m"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"{name}: expected > 0, got {value!r}")
+        if not (math.isfinite(self.perturb_m) and self.perturb_m >= 0):
+            raise ValueError(f"perturb_m: expected >= 0, got {self.perturb_m!r}")
+        if not 2 <= self.grid_number or self.grid_number**2 > MAX_JUNCTIONS:
+            raise ValueError(f"grid_number: expected 2..50, got {self.grid_number!r}")
+        if not 3 <= self.spider_arms or self.spider_arms * self.spider_circles > MAX_JUNCTIONS:
+            raise ValueError(f"spider_arms: expected >= 3, got {self.spider_arms!r}")
+        if not 1 <= self.spider_circles:
+            raise ValueError(f"spider_circles: expected >= 1, got {self.spider_circles!r}")
+        if not 1 <= self.rand_iterations <= MAX_JUNCTIONS:
+            raise ValueError(
+                f"rand_iterations: expected 1..{MAX_JUNCTIONS}, got {self.rand_iterations!r}"
+            )
+        lo, hi = self.rand_min_distance_m, self.rand_max_distance_m
+        if not (math.isfinite(hi) and 0 < lo <= hi):
+            raise ValueError(f"rand_min/max_distance_m: expected 0 < min <= max, got {lo}, {hi}")
+        if not 0 <= self.rand_min_angle_deg < 180:
+            raise ValueError(
+                f"rand_min_angle_deg: expected 0..180, got {self.rand_min_angle_deg!r}"
+            )
+
+
+def netgenerate_argv(config: GenerateConfig, out_name: str = NET_NAME) -> list[str]:
+    """The netgenerate command line for `config` (without the binary's path)."""
+    n = _num
+    flag = "--rand" if config.type == "random" else f"--{config.type}"
+    argv = [flag, "--seed", str(config.seed)]
+    if config.type == "grid":
+        argv += ["--grid.number", str(config.grid_number)]
+        argv += ["--grid.length", n(config.grid_length_m)]
+    elif config.type == "spider":
+        argv += ["--spider.arm-number", str(config.spider_arms)]
+        argv += ["--spider.circle-number", str(config.spider_circles)]
+        argv += ["--spider.space-radius", n(config.spider_radius_m), "--spider.omit-center"]
+    else:
+        argv += ["--rand.iterations", str(config.rand_iterations)]
+        argv += ["--rand.min-distance", n(config.rand_min_distance_m)]
+        argv += ["--rand.max-distance", n(config.rand_max_distance_m)]
+        argv += ["--rand.min-angle", n(config.rand_min_angle_deg)]
+    if config.perturb_m > 0:
+        argv += ["--perturb-x", n(config.perturb_m), "--perturb-y", n(config.perturb_m)]
+    argv += ["-L", str(config.lanes), "-S", n(config.speed_mps)]
+    for option, _why in COMMON_OPTIONS:
+        argv += list(option)
+    return [*argv, "-o", out_name]
+
+
+def _num(value: float) -> str:
+    return str(int(value)) if float(value).is_integer() else repr(float(value))
+
+
+def cache_key(config: GenerateConfig, sumo_version: str) -> str:
+    """Digest of everything that determines the net (not its location)."""
+    payload = {
+        "schema": GENERATE_SCHEMA,
+        "sumo_version": sumo_version,
+        "argv": netgenerate_argv(config),
+    }
+    return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()
+
+
+def network_dir(config: GenerateConfig, root: Path | None = None) -> Path:
+    """Where `config` is built: `<root>/netgen-<type>-<digest of the options>`. The digest
+    leaves out the SUMO version, so the path is known before SUMO is asked (at parse time)."""
+    digest = hashlib.sha256(json.dumps(netgenerate_argv(config)).encode()).hexdigest()[:12]
+    return Path(root or paths.NETWORKS_DIR) / f"netgen-{config.type}-{config.seed}-{digest}"
+
+
+def net_file(config: GenerateConfig, root: Path | None = None) -> Path:
+    return network_dir(config, root) / NET_NAME
+
+
+def generate_network(config: GenerateConfig, root: Path | None = None, force: bool = False) -> Path:
+    """Build (or return the cached) net file for `config`; see the module docstring."""
+    from memphis_sumo.sumo.build import _build_lock, _run_stage
+
+    try:
+        config.validate()
+    except ValueError as exc:
+        raise UserError(f"[network].generate: {exc}") from None
+    binary = locate.binary("netgenerate")
+    sumo_version = locate.sumo_version()
+    key = cache_key(config, sumo_version)
+    out = network_dir(config, root)
+    with _build_lock(out):
+        if not force and _cached(out, key):
+            log.info("generated network %s is up to date", out)
+            return out / NET_NAME
+        with atomic_directory(out, OUTPUT_KIND) as tmp:
+            argv = [str(binary), *netgenerate_argv(config)]
+            stage = _run_stage("netgenerate", argv, tmp, out)
+            if not (tmp / NET_NAME).is_file():
+                raise UserError(f"{out}: netgenerate wrote no net")
+            manifest = {
+                "cache_key": key,
+                "config": dataclasses.asdict(config),
+                "stages": [stage],
+                "files": {"net": NET_NAME},
+                "sumo": {"version": sumo_version, "home": str(locate.sumo_home())},
+            }
+            (tmp / MANIFEST_NAME).write_text(strict_json(manifest))
+    return out / NET_NAME
+
+
+def _cached(out: Path, key: str) -> bool:
+    try:
+        manifest = json.loads((out / MANIFEST_NAME).read_text())
+    except (OSError, ValueError):
+        return False
+    return manifest.get("cache_key") == key and (out / NET_NAME).is_file()
