@@ -22,6 +22,7 @@ COMMANDS = (
     "traffic",
     "demo",
     "sweep",
+    "generalise",
 )
 
 

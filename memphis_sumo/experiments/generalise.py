@@ -1,0 +1,224 @@
+"""`memphis-sumo generalise`: train on a track set for K seeds, evaluate on held-out circuits.
+
+For each seed it runs the issue's recipe as subprocesses, side by side (one core each):
+`memphis-sumo train --algo modified-dqn --profile tuned --scenario TRAIN --max-minutes M
+--seed S --out RUN` and the SB3 PPO baseline (`experiments.ppo_baseline`, same scenario and wall
+time), then `memphis-sumo evaluate --model RUN/best.pt --scenario FILE --episodes N --json` per
+held-out file, and PPO through the same episode runner and seeds. The report (tables per
+held-out circuit, maps with the driven trajectory, learning curves) is formatted by
+`memphis_sumo.report.generalise_report` and written atomically.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import shlex
+import subprocess
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from memphis_sumo.errors import UserError
+
+EVAL_SEED = 20_000  # the evaluate command's default: spawns never seen by model selection
+ALGOS = ("modified-dqn", "ppo")
+
+
+@dataclass(frozen=True)
+class GeneraliseConfig:
+    """What to run: the training track set, the held-out files, seeds, budget, output."""
+
+    train_scenario: Path
+    holdout: tuple[Path, ...]
+    seeds: tuple[int, ...] = (0,)
+    max_minutes: float = 15.0
+    episodes: int = 20
+    out: Path = Path("runs/generalise")
+    ppo: bool = True
+
+
+def check_inputs(config: GeneraliseConfig) -> list[Any]:
+    """Load every scenario and build every track before anything runs: a missing file, an
+    unreachable circuit or a net without a loop of the asked length is one UserError."""
+    from memphis_sumo.scenario.files import TrackSet, load_scenario
+
+    if not config.holdout:
+        raise UserError("--holdout: expected at least one held-out scenario file")
+    scenarios = []
+    for path in (config.train_scenario, *config.holdout):
+        if not Path(path).is_file():
+            raise UserError(f"{path}: scenario file not found")
+        scenarios.append(load_scenario(Path(path)))
+    for scenario in scenarios[1:]:
+        if isinstance(scenario, TrackSet):
+            raise UserError(f"{scenario.path}: a held-out file is one circuit, not a track set")
+    for scenario in scenarios:
+        tracks = scenario.tracks if isinstance(scenario, TrackSet) else (scenario,)
+        for track in tracks:
+            _build_track(track)
+    return scenarios
+
+
+def _build_track(scenario: Any) -> Any:
+    """Rasterise one scenario's track (cached); its circuit errors name the scenario file."""
+    from memphis_sumo.track import ensure_track
+
+    config = scenario.env_config()
+    try:
+        return ensure_track(config.track)
+    except UserError as exc:
+        raise UserError(f"{scenario.path}: {exc}") from None
+
+
+def _cli() -> list[str]:
+    return [sys.executable, "-m", "memphis_sumo.cli"]
+
+
+def train_commands(config: GeneraliseConfig, seed: int, runs: Path) -> dict[str, list[str]]:
+    """The two training command lines for one seed (ours, and PPO unless switched off)."""
+    m = f"{config.max_minutes:g}"
+    cmds = {
+        "modified-dqn": [
+            *_cli(), "train", "--algo", "modified-dqn", "--profile", "tuned",
+            "--scenario", str(config.train_scenario), "--max-minutes", m, "--seed", str(seed),
+            "--out", str(runs / f"modified-dqn-seed{seed}"), "--no-progress",
+        ],
+    }  # fmt: skip
+    if config.ppo:
+        cmds["ppo"] = [
+            sys.executable, "-m", "memphis_sumo.experiments.ppo_baseline",
+            "--scenario", str(config.train_scenario), "--max-minutes", m, "--seed", str(seed),
+            "--out", str(runs / f"ppo-seed{seed}"),
+        ]  # fmt: skip
+    return cmds
+
+
+def _run_side_by_side(cmds: dict[str, list[str]], logs: Path) -> None:
+    """Start every command at once (each pinned to one thread) and wait for all of them."""
+    import os
+
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "NUMBA_NUM_THREADS": "1"}
+    logs.mkdir(parents=True, exist_ok=True)
+    procs = {}
+    for name, cmd in cmds.items():
+        fh = (logs / f"{name}.log").open("w")
+        procs[name] = (subprocess.Popen(cmd, stdout=fh, stderr=subprocess.STDOUT, env=env), fh)
+    failed = []
+    for name, (proc, fh) in procs.items():
+        proc.wait()
+        fh.close()
+        if proc.returncode != 0:
+            failed.append(f"{name} (exit {proc.returncode}, see {logs / (name + '.log')})")
+    if failed:
+        raise UserError(f"generalise: training failed: {', '.join(failed)}")
+
+
+def _evaluate_ours(model: Path, scenario: Path, episodes: int, out_json: Path) -> dict:
+    cmd = [
+        *_cli(), "evaluate", "--model", str(model), "--scenario", str(scenario),
+        "--episodes", str(episodes), "--json", str(out_json),
+    ]  # fmt: skip
+    proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
+    if proc.returncode != 0:
+        tail = (proc.stderr or proc.stdout).strip().splitlines()[-1:] or ["no output"]
+        raise UserError(f"generalise: evaluate {model} on {scenario} failed: {tail[0]}")
+    return {"command": shlex.join(cmd), **json.loads(out_json.read_text())}
+
+
+def _evaluate_policy(policy: Any, scenario: Path, episodes: int) -> dict:
+    from memphis_sumo.agents.evaluate import evaluate_policy, summarise
+    from memphis_sumo.scenario import env_factories
+
+    make_env, _ = env_factories(scenario, random_spawn=True)
+    env = make_env()
+    try:
+        return summarise(evaluate_policy(policy, env, episodes, EVAL_SEED))
+    finally:
+        env.close()
+
+
+def _trajectory(policy: Any, scenario: Path) -> dict:
+    """One greedy episode from the first evaluation spawn, with its path (for the map)."""
+    from memphis_sumo.agents.evaluate import run_episode
+    from memphis_sumo.scenario import env_factories
+
+    make_env, _ = env_factories(scenario, random_spawn=True)
+    env = make_env()
+    try:
+        ep = run_episode(policy, env, EVAL_SEED, record_trajectory=True)
+        track = env.unwrapped.track
+    finally:
+        env.close()
+    return {"episode": ep, "track": track}
+
+
+def _curve(csv_file: Path) -> list[tuple[float, float]]:
+    """(elapsed seconds, reward) per finished training episode."""
+    if not csv_file.is_file():
+        return []
+    with csv_file.open() as fh:
+        return [(float(r["elapsed_s"]), float(r["reward"])) for r in csv.DictReader(fh)]
+
+
+def run_generalise(config: GeneraliseConfig) -> Path:
+    """Run everything (see the module docstring) and write the report into `config.out`."""
+    from memphis_sumo.agents.checkpoint import load_policy
+    from memphis_sumo.atomic import atomic_directory, check_replaceable
+    from memphis_sumo.report.generalise_report import write_report
+
+    if config.ppo:
+        try:
+            import stable_baselines3  # noqa: F401
+        except ImportError:
+            raise UserError(
+                "generalise: the PPO baseline needs stable-baselines3 (pip install "
+                "'memphis-sumo[dev]'), or pass --no-ppo"
+            ) from None
+    check_replaceable(Path(config.out), "report")
+    scenarios = check_inputs(config)
+    names = [s.name for s in scenarios[1:]]
+    runs = Path(config.out).with_name(Path(config.out).name + "-runs")
+    results: dict[str, Any] = {"commands": [], "rows": [], "curves": {}, "maps": {}}
+    for seed in config.seeds:
+        cmds = train_commands(config, seed, runs)
+        results["commands"] += [shlex.join(c) for c in cmds.values()]
+        _run_side_by_side(cmds, runs / f"logs-seed{seed}")
+        ours_dir = runs / f"modified-dqn-seed{seed}"
+        policies = {"modified-dqn": load_policy(ours_dir / "best.pt")}
+        results["curves"].setdefault("modified-dqn", []).append(_curve(ours_dir / "episodes.csv"))
+        if config.ppo:
+            from memphis_sumo.experiments.ppo_baseline import PPOPolicy
+
+            ppo_dir = runs / f"ppo-seed{seed}"
+            policies["ppo"] = PPOPolicy(ppo_dir / "ppo.zip")
+            results["curves"].setdefault("ppo", []).append(_curve(ppo_dir / "episodes.csv"))
+        for name, holdout in zip(names, config.holdout, strict=True):
+            ours = _evaluate_ours(
+                ours_dir / "best.pt",
+                holdout,
+                config.episodes,
+                runs / f"eval-{name}-modified-dqn-seed{seed}.json",
+            )
+            results["commands"].append(ours["command"])
+            summaries = {"modified-dqn": ours}
+            if config.ppo:
+                summaries["ppo"] = _evaluate_policy(policies["ppo"], holdout, config.episodes)
+            for algo, summary in summaries.items():
+                results["rows"].append(
+                    {
+                        "circuit": name,
+                        "algo": algo,
+                        "seed": seed,
+                        **{k: summary[k] for k in _ROW_KEYS},
+                    }
+                )
+                if seed == config.seeds[0]:
+                    results["maps"][(name, algo)] = _trajectory(policies[algo], holdout)
+    with atomic_directory(Path(config.out), "report") as tmp:
+        write_report(tmp, config, results)
+    return Path(config.out)
+
+
+_ROW_KEYS = ("lap_completion_rate", "mean_progress", "crashes_per_km", "episodes")
