@@ -1,7 +1,8 @@
 """Feasibility: can the env's scripted driver (pure pursuit) lap a scenario's tracks?
 
 A learning result means nothing on a track no driver could lap, so every training and held-out
-circuit is checked with `lap_counts` (random spawns, seeded) before it is trusted.
+circuit is checked with `lap_counts` (random spawns, seeded) before it is trusted. The driver
+and its episode loop are `envs.pure_pursuit`'s; this module only walks a scenario's tracks.
 """
 
 from __future__ import annotations
@@ -18,12 +19,12 @@ class Feasibility:
     track: str
     laps: int
     episodes: int
-    first_failure: dict[str, float] | None  # where the first failed episode ended (x_m, y_m)
+    failures: tuple[tuple[float, float, str], ...]  # (progress, x_m, y_m) where failures ended
 
 
 def lap_counts(scenario: Any, episodes: int = 20, seed: int = 1000) -> list[Feasibility]:
     """Pure pursuit from `episodes` random spawns on each track of a scenario or track set."""
-    from memphis_sumo.envs.pure_pursuit import PurePursuit
+    from memphis_sumo.envs.pure_pursuit import PurePursuit, drive_episodes
     from memphis_sumo.envs.track_env import MemphisTrackEnv
     from memphis_sumo.scenario.files import TrackSet, load_scenario
 
@@ -33,21 +34,14 @@ def lap_counts(scenario: Any, episodes: int = 20, seed: int = 1000) -> list[Feas
     results = []
     for track_scenario in scenarios:
         config = track_scenario.env_config()
-        env = MemphisTrackEnv(config=config, random_spawn=True)
-        cfg = env.config
-        driver = PurePursuit(env.track.circuit, cfg.speed_mps, cfg.yaw_rate_deg_s)
-        laps, failure = 0, None
-        for episode in range(episodes):
-            _, info = env.reset(seed=seed + episode)
-            driver.reset()
-            while True:
-                _, _, term, trunc, info = env.step(driver.act_info(info))
-                if term or trunc:
-                    break
-            if info["lap_completed"] and not info["collision"]:
-                laps += 1
-            elif failure is None:
-                failure = {"x_m": float(info["x_m"]), "y_m": float(info["y_m"])}
+        env = MemphisTrackEnv(config=config, random_spawn=True, max_steps=100_000)
+        infos = drive_episodes(env, PurePursuit.for_env(env), episodes, seed)
         env.close()
-        results.append(Feasibility(track_scenario.name, laps, episodes, failure))
+        ok = [bool(i["lap_completed"]) and not bool(i["collision"]) for i in infos]
+        failures = tuple(
+            (round(float(i["progress"]), 3), round(float(i["x_m"]), 1), round(float(i["y_m"]), 1))
+            for i, good in zip(infos, ok, strict=True)
+            if not good
+        )
+        results.append(Feasibility(track_scenario.name, sum(ok), episodes, failures))
     return results

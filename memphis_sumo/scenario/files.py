@@ -5,7 +5,8 @@
     [network]  # ... or any SUMO net: net_file = "...", routes_file = "..." (paths relative
                #     to the scenario file) ...
     [network]  # ... or a netgenerate net: generate = {type = "spider", seed = 3, ...}
-               #     (memphis_sumo.sumo.generate.GenerateConfig, built on demand, cached)
+               #     (memphis_sumo.sumo.generate.GenerateConfig, built on demand, cached),
+               #     or convert = {osm = "...", open_types = ["highway.raceway"]}
     [track]    # memphis_sumo.track.RasteriseConfig: circuit, mode, resolution; circuit =
                #     "random" with random_seed, length_m = [min, max], random_count (a track
                #     set makes one track per loop) samples loops (memphis_sumo.track.sampling)
@@ -98,9 +99,9 @@ class Scenario:
         """The net and routes, building the network first if it is a (cached) build."""
         if isinstance(self.network, ExternalNetwork):
             return SumoFiles(self.network.net_file, self.network.routes_file, self.network.end_s)
-        from memphis_sumo.sumo.generate import GenerateConfig, generate_network
+        from memphis_sumo.sumo.generate import GenerateConfig, OsmConvertConfig, generate_network
 
-        if isinstance(self.network, GenerateConfig):
+        if isinstance(self.network, (GenerateConfig, OsmConvertConfig)):
             return SumoFiles(generate_network(self.network), None, None)
         from memphis_sumo.sumo.build import build_network
 
@@ -112,9 +113,16 @@ class Scenario:
         return _net_path(self.network)
 
     def track_config(self) -> Any:
-        """The RasteriseConfig, a random circuit resolved to its edges (needs the net)."""
-        if self.random_circuit is None:
-            return self.track
+        """The RasteriseConfig: a random circuit resolved to its edges (needs the net), and
+        the track of a net inside the SUMO installation written under networks/ instead."""
+        track = self.track if self.random_circuit is None else self._random_track()
+        if track.out is None:
+            out = _installation_track_dir(Path(self.net_file()), track)
+            if out is not None:
+                track = dataclasses.replace(track, out=out)
+        return track
+
+    def _random_track(self) -> Any:
         from memphis_sumo.track.netdata import read_net
         from memphis_sumo.track.sampling import random_loops
 
@@ -126,8 +134,7 @@ class Scenario:
             loops = random_loops(net, rc.count, rc.seed, lo, hi)
         except UserError as exc:
             raise UserError(f"{where}: {exc}") from None
-        stem = Path(self.net_file()).name.split(".")[0]
-        name = f"{self.name}-{stem}-random{rc.seed}-{rc.index}"
+        name = f"{self.name}-random{rc.seed}-{rc.index}"
         return dataclasses.replace(self.track, circuit=name, edges=loops[rc.index])
 
     def env_config(self) -> Any:
@@ -166,13 +173,26 @@ def _resolve(base: Path, value: Any) -> Any:
     return value
 
 
+def _installation_track_dir(net_file: Path, track: Any) -> Path | None:
+    """networks/sumo/<net's path in SUMO>/<circuit>-<mode>-<res>m for a net that ships with
+    SUMO (the track build writes next to the net by default, i.e. into the installation)."""
+    from memphis_sumo.sumo.locate import sumo_home
+
+    try:
+        relative = net_file.resolve().relative_to(sumo_home().resolve())
+    except ValueError:
+        return None
+    leaf = f"{track.circuit or 'network'}-{track.mode}-{track.m_per_px:g}m"
+    return paths.NETWORKS_DIR / "sumo" / relative.parent / relative.name.split(".")[0] / leaf
+
+
 def _net_path(network: Any) -> Path:
     """The net file a scenario's network is (or will be, once built) at."""
     if isinstance(network, ExternalNetwork):
         return network.net_file
-    from memphis_sumo.sumo.generate import GenerateConfig, net_file
+    from memphis_sumo.sumo.generate import GenerateConfig, OsmConvertConfig, net_file
 
-    if isinstance(network, GenerateConfig):
+    if isinstance(network, (GenerateConfig, OsmConvertConfig)):
         return net_file(network)
     return Path(network.out) / f"{network.name}.net.xml"
 
@@ -181,6 +201,19 @@ def _network(data: Any, base: Path, where: str, stem: str) -> Any:
     if not isinstance(data, dict):
         raise UserError(f"{where}: expected a table, got {type(data).__name__}")
     data = dict(data)
+    if "convert" in data:
+        from memphis_sumo.sumo.generate import OsmConvertConfig
+
+        _check_keys(where, data, ("convert",))
+        if not isinstance(data["convert"], dict):
+            raise UserError(f"{where}.convert: expected a table like {{osm = '...'}}")
+        table = dict(data["convert"])
+        if "osm" in table:
+            table["osm"] = _resolve(base, table["osm"])
+        config = from_dict(OsmConvertConfig, table, f"{where}.convert")
+        if not Path(config.osm).is_file():
+            raise UserError(f"{where}.convert.osm: OSM file {config.osm} not found")
+        return config
     if "generate" in data:
         from memphis_sumo.sumo.generate import GenerateConfig
 
@@ -352,7 +385,7 @@ def _scenario(path: Path, data: dict[str, Any]) -> Scenario:
             raise UserError(
                 f"{where}: [traffic] needs [network].routes_file (no routes, no traffic)"
             )
-        if traffic.enabled and type(network).__name__ == "GenerateConfig":
+        if traffic.enabled and type(network).__name__ in ("GenerateConfig", "OsmConvertConfig"):
             raise UserError(f"{where}: [traffic] needs routes; a generated net has none")
     return Scenario(
         name=name,

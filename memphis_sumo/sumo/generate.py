@@ -1,4 +1,5 @@
-"""Generated networks: SUMO's `netgenerate` (grid, spider, random) as a network source.
+"""Generated networks: SUMO's `netgenerate` (grid, spider, random), and OSM files converted with
+road types opened to cars, as network sources.
 
 A scenario's `[network] generate = {type = "spider", seed = 3, ...}` names a `GenerateConfig`;
 `generate_network` builds it into `networks/netgen-<type>-<digest>/` with the same conventions
@@ -6,11 +7,14 @@ as the OSM build (`memphis_sumo.sumo.build`): cached (same options + SUMO versio
 existing net is reused, keyed in build.json), atomic (built in a temporary sibling, renamed into
 place, with the owner marker) and serialised across processes. There is no traffic: generated
 nets are empty training tracks.
+
+`[network] convert = {osm = "sumo:tools/game/racing/spreewaldring.osm", open_types =
+["highway.raceway"]}` (`OsmConvertConfig`) runs netconvert (`CONVERT_OPTIONS`) over an OSM file with the named types of SUMO's typemap opened to passenger cars (the typemap allows a
+raceway only for `vip`), so race tracks and service roads can be circuits.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import hashlib
 import json
 import logging
@@ -21,6 +25,7 @@ from typing import Literal
 
 from memphis_sumo import paths
 from memphis_sumo.atomic import atomic_directory, strict_json
+from memphis_sumo.config import to_dict
 from memphis_sumo.errors import UserError
 from memphis_sumo.sumo import locate
 
@@ -35,6 +40,15 @@ COMMON_OPTIONS: tuple[tuple[tuple[str, ...], str], ...] = (
     (("--no-turnarounds.except-deadend",), "U-turns only at dead ends, as in the OSM build"),
     (("--junctions.corner-detail", "5"), "smooth junction shapes (nicer rasterised kerbs)"),
     (("--geometry.remove",), "fewer, longer edges"),
+)
+# netconvert options of an OSM conversion: the OSM build's (sumo.build.NETCONVERT_OPTIONS)
+# that shape a circuit's road, without the traffic-light and junction-joining ones, whose
+# joined junction shapes on a race track made polygons the rasteriser's union rejects
+CONVERT_OPTIONS: tuple[tuple[tuple[str, ...], str], ...] = (
+    (("--keep-edges.by-vclass", "passenger"), "keep only roads a passenger car may use"),
+    (("--keep-edges.components", "1"), "keep only the largest connected road network"),
+    (("--proj.utm",), "metric x/y in the local UTM zone"),
+    *COMMON_OPTIONS,
 )
 MAX_JUNCTIONS = 2500  # a grid of 50 x 50: far beyond a training track, bounds time and memory
 
@@ -120,51 +134,105 @@ def _num(value: float) -> str:
     return str(int(value)) if float(value).is_integer() else repr(float(value))
 
 
-def cache_key(config: GenerateConfig, sumo_version: str) -> str:
-    """Digest of everything that determines the net (not its location)."""
-    payload = {
-        "schema": GENERATE_SCHEMA,
-        "sumo_version": sumo_version,
-        "argv": netgenerate_argv(config),
-    }
+def cache_key(config: GenerateConfig | OsmConvertConfig, sumo_version: str) -> str:
+    """Digest of the command line, schema and SUMO version (the OSM input's bytes are added
+    by `generate_network`)."""
+    payload = {"schema": GENERATE_SCHEMA, "sumo_version": sumo_version, "argv": _source(config)[1]}
     return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()
 
 
-def network_dir(config: GenerateConfig, root: Path | None = None) -> Path:
-    """Where `config` is built: `<root>/netgen-<type>-<digest of the options>`. The digest
-    leaves out the SUMO version, so the path is known before SUMO is asked (at parse time)."""
-    digest = hashlib.sha256(json.dumps(netgenerate_argv(config)).encode()).hexdigest()[:12]
-    return Path(root or paths.NETWORKS_DIR) / f"netgen-{config.type}-{config.seed}-{digest}"
+def network_dir(config: GenerateConfig | OsmConvertConfig, root: Path | None = None) -> Path:
+    """Where `config` is built: `<root>/<kind>-<digest of the options>`. The digest leaves out
+    the SUMO version, so the path is known before SUMO is asked (at parse time)."""
+    _, argv, stem = _source(config)
+    extra = list(config.open_types) if isinstance(config, OsmConvertConfig) else []
+    digest = hashlib.sha256(json.dumps([argv, extra]).encode()).hexdigest()[:12]
+    return Path(root or paths.NETWORKS_DIR) / f"{stem}-{digest}"
 
 
-def net_file(config: GenerateConfig, root: Path | None = None) -> Path:
+def net_file(config: GenerateConfig | OsmConvertConfig, root: Path | None = None) -> Path:
     return network_dir(config, root) / NET_NAME
 
 
-def generate_network(config: GenerateConfig, root: Path | None = None, force: bool = False) -> Path:
+@dataclass(frozen=True)
+class OsmConvertConfig:
+    """An OSM file through the OSM build's netconvert options, `open_types` (typemap ids such
+    as "highway.raceway") allowed for passenger cars."""
+
+    osm: Path
+    open_types: tuple[str, ...] = ()
+
+    def validate(self) -> None:
+        if not Path(self.osm).is_file():
+            raise ValueError(f"osm: OSM file {self.osm} not found")
+
+
+def _typemap() -> Path:
+    return locate.sumo_home() / "data" / "typemap" / "osmNetconvert.typ.xml"
+
+
+def open_types_xml(open_types: tuple[str, ...]) -> str:
+    """A type file re-declaring `open_types` from SUMO's typemap with passenger cars allowed."""
+    import xml.etree.ElementTree as ET
+
+    types = {t.get("id"): t for t in ET.parse(_typemap()).getroot().iter("type")}
+    out = ET.Element("types")
+    for type_id in open_types:
+        if type_id not in types:
+            raise UserError(f"[network].convert.open_types: {type_id!r} is not in {_typemap()}")
+        attrs = dict(types[type_id].attrib)
+        attrs["allow"] = " ".join(sorted({*attrs.get("allow", "").split(), "passenger"}))
+        ET.SubElement(out, "type", attrs)
+    return ET.tostring(out, encoding="unicode") + "\n"
+
+
+def convert_argv(config: OsmConvertConfig, out_name: str = NET_NAME) -> list[str]:
+    """The netconvert command line (without the binary) for `config`, run in its build dir."""
+    argv = ["--osm-files", str(config.osm), "--type-files", f"{_typemap()},open.typ.xml"]
+    for option, _why in CONVERT_OPTIONS:
+        argv += list(option)
+    return [*argv, "-o", out_name]
+
+
+def _source(config: GenerateConfig | OsmConvertConfig) -> tuple[str, list[str], str]:
+    """(tool, argv, directory stem) for either kind of generated network."""
+    if isinstance(config, OsmConvertConfig):
+        stem = Path(config.osm).name.split(".")[0]
+        return "netconvert", convert_argv(config), f"convert-{stem}"
+    return "netgenerate", netgenerate_argv(config), f"netgen-{config.type}-{config.seed}"
+
+
+def generate_network(
+    config: GenerateConfig | OsmConvertConfig, root: Path | None = None, force: bool = False
+) -> Path:
     """Build (or return the cached) net file for `config`; see the module docstring."""
-    from memphis_sumo.sumo.build import _build_lock, _run_stage
+    from memphis_sumo.sumo.build import _build_lock, _run_stage, file_sha256
 
     try:
         config.validate()
     except ValueError as exc:
-        raise UserError(f"[network].generate: {exc}") from None
-    binary = locate.binary("netgenerate")
+        raise UserError(f"[network]: {exc}") from None
+    tool, tool_argv, _ = _source(config)
+    binary = locate.binary(tool)
     sumo_version = locate.sumo_version()
     key = cache_key(config, sumo_version)
+    if isinstance(config, OsmConvertConfig):
+        types_xml = open_types_xml(config.open_types)
+        key = hashlib.sha256((key + file_sha256(Path(config.osm)) + types_xml).encode()).hexdigest()
     out = network_dir(config, root)
     with _build_lock(out):
         if not force and _cached(out, key):
             log.info("generated network %s is up to date", out)
             return out / NET_NAME
         with atomic_directory(out, OUTPUT_KIND) as tmp:
-            argv = [str(binary), *netgenerate_argv(config)]
-            stage = _run_stage("netgenerate", argv, tmp, out)
+            if isinstance(config, OsmConvertConfig):
+                (tmp / "open.typ.xml").write_text(types_xml)
+            stage = _run_stage(tool, [str(binary), *tool_argv], tmp, out)
             if not (tmp / NET_NAME).is_file():
-                raise UserError(f"{out}: netgenerate wrote no net")
+                raise UserError(f"{out}: {tool} wrote no net")
             manifest = {
                 "cache_key": key,
-                "config": dataclasses.asdict(config),
+                "config": to_dict(config),
                 "stages": [stage],
                 "files": {"net": NET_NAME},
                 "sumo": {"version": sumo_version, "home": str(locate.sumo_home())},
