@@ -154,6 +154,17 @@ def _trajectory(policy: Any, scenario: Path) -> dict:
     return {"episode": ep, "track": track}
 
 
+def _training(csv_file: Path) -> dict[str, Any]:
+    """Env steps, episodes and laps of a training run, from its episodes.csv."""
+    with csv_file.open() as fh:
+        rows = list(csv.DictReader(fh))
+    return {
+        "env_steps": int(float(rows[-1]["global_step"])) if rows else 0,
+        "episodes": len(rows),
+        "training_laps": sum(int(float(r.get("lap_completed") or 0)) for r in rows),
+    }
+
+
 def _curve(csv_file: Path) -> list[tuple[float, float]]:
     """(elapsed seconds, reward) per finished training episode."""
     if not csv_file.is_file():
@@ -180,7 +191,9 @@ def run_generalise(config: GeneraliseConfig) -> Path:
     scenarios = check_inputs(config)
     names = [s.name for s in scenarios[1:]]
     runs = Path(config.out).with_name(Path(config.out).name + "-runs")
-    results: dict[str, Any] = {"commands": [], "rows": [], "curves": {}, "maps": {}}
+    results: dict[str, Any] = {
+        "commands": [], "rows": [], "curves": {}, "maps": {}, "training": [],
+    }  # fmt: skip
     for seed in config.seeds:
         cmds = train_commands(config, seed, runs)
         results["commands"] += [shlex.join(c) for c in cmds.values()]
@@ -194,6 +207,10 @@ def run_generalise(config: GeneraliseConfig) -> Path:
             ppo_dir = runs / f"ppo-seed{seed}"
             policies["ppo"] = PPOPolicy(ppo_dir / "ppo.zip")
             results["curves"].setdefault("ppo", []).append(_curve(ppo_dir / "episodes.csv"))
+        for algo in policies:
+            run_dir = ours_dir if algo == "modified-dqn" else runs / f"ppo-seed{seed}"
+            stats = _training(run_dir / "episodes.csv")
+            results["training"].append({"algo": algo, "seed": seed, **stats})
         for name, holdout in zip(names, config.holdout, strict=True):
             ours = _evaluate_ours(
                 ours_dir / "best.pt",

@@ -119,6 +119,22 @@ def write_report(directory: Path, config: Any, results: dict[str, Any]) -> None:
         f"{config.episodes} greedy random-spawn episodes per held-out circuit (seeds "
         "20000+k, never seen in training or model selection).",
         "",
+        "PPO is Stable-Baselines3's PPO with its default hyperparameters on 8 copies of the "
+        "same track-set env; it is evaluated in-process by the same episode runner "
+        "(`agents.evaluate.evaluate_policy`) on the same spawn seeds as `evaluate`.",
+        "",
+        "## Training",
+        "",
+        "| algorithm | seed | env steps | training episodes | laps in training |",
+        "|---|---|---|---|---|",
+        *[
+            f"| {t['algo']} | {t['seed']} | {t['env_steps']} | {t['episodes']} | "
+            f"{t['training_laps']} |"
+            for t in results.get("training", [])
+        ],
+        "",
+        "## Held-out circuits",
+        "",
         circuit_tables(results["rows"]),
         "## Maps (first seed, one greedy episode per circuit)",
         "",
@@ -143,6 +159,7 @@ def write_report(directory: Path, config: Any, results: dict[str, Any]) -> None:
         "max_minutes": config.max_minutes,
         "episodes": config.episodes,
         "rows": results["rows"],
+        "training": results.get("training", []),
         "commands": results["commands"],
     }
     (directory / "results.json").write_text(strict_json(data))
