@@ -20,7 +20,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
             "--episodes N` per held-out file (PPO through the same episodes). Writes OUT/: "
             "report.md (a table per held-out circuit: lap completion, mean progress, "
             "crashes/km per seed and mean ± sd), a map per circuit with the driven "
-            "trajectory, learning_curves.png, results.json; runs go to OUT-runs/. Every "
+            "trajectory, learning_curves.png, results.json; runs go to --runs (default OUT-runs/). Every "
             "scenario and track is checked before anything trains."
         ),
     )
@@ -43,6 +43,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--no-ppo", action="store_true", help="leave out the SB3 PPO baseline")
     p.add_argument("--out", type=Path, default=Path("runs/generalise"), help="report directory")
+    p.add_argument(
+        "--runs", type=Path, default=None, help="training runs directory (default: OUT-runs)"
+    )
     p.set_defaults(func=run)
 
 
@@ -71,6 +74,7 @@ def run(args: argparse.Namespace) -> int:
         episodes=args.episodes,
         out=args.out,
         ppo=not args.no_ppo,
+        runs=args.runs,
     )
     out = run_generalise(config)
     print(f"wrote {out / 'report.md'}")

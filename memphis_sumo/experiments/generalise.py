@@ -37,6 +37,7 @@ class GeneraliseConfig:
     episodes: int = 20
     out: Path = Path("runs/generalise")
     ppo: bool = True
+    runs: Path | None = None  # training runs and evaluation JSON (None: <out>-runs)
 
 
 def check_inputs(config: GeneraliseConfig) -> list[Any]:
@@ -190,7 +191,7 @@ def run_generalise(config: GeneraliseConfig) -> Path:
     check_replaceable(Path(config.out), "report")
     scenarios = check_inputs(config)
     names = [s.name for s in scenarios[1:]]
-    runs = Path(config.out).with_name(Path(config.out).name + "-runs")
+    runs = config.runs or Path(config.out).with_name(Path(config.out).name + "-runs")
     results: dict[str, Any] = {
         "commands": [], "rows": [], "curves": {}, "maps": {}, "training": [],
     }  # fmt: skip
