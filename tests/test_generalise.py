@@ -45,6 +45,7 @@ def files(tmp_path):
         ("unreachable", "via point"),
         ("no_loop", "found 0 of 1 distinct loops of 90000-99000 m"),
         ("set_as_holdout", "a held-out file is one circuit, not a track set"),
+        ("other_controls", "[env] steering = 'paper', but the training set"),
     ],
 )
 def test_bad_input_is_one_line_and_exit_2(files, case, message):
@@ -59,6 +60,9 @@ def test_bad_input_is_one_line_and_exit_2(files, case, message):
         holdout = _write(tmp / "u.toml", GRID, 'circuit = "far"\nvia_xy = [[0, 0], [90000, 90000]]')
     elif case == "no_loop":
         holdout = _write(tmp / "n.toml", GRID, 'circuit = "random"\nlength_m = [90000, 99000]')
+    elif case == "other_controls":
+        holdout = tmp / "paper.toml"
+        holdout.write_text(good.read_text().replace('"rate"', '"paper"'))
     else:
         holdout = tmp / "set.toml"
     out = tmp / "report"

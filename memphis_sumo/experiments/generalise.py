@@ -59,7 +59,24 @@ def check_inputs(config: GeneraliseConfig) -> list[Any]:
         tracks = scenario.tracks if isinstance(scenario, TrackSet) else (scenario,)
         for track in tracks:
             _build_track(track)
+    first = scenarios[0].tracks[0] if isinstance(scenarios[0], TrackSet) else scenarios[0]
+    for scenario in scenarios[1:]:
+        for key in CONTROL_KEYS:
+            trained, held = getattr(first.env, key), getattr(scenario.env, key)
+            if trained != held:
+                raise UserError(
+                    f"{scenario.path}: [env] {key} = {held!r}, but the training set "
+                    f"{config.train_scenario} uses {trained!r} (a model drives only the car "
+                    "it was trained with)"
+                )
     return scenarios
+
+
+# the car's sensors and controls: a held-out file must agree with the training set on them
+CONTROL_KEYS = (
+    "num_sensors", "sensor_spacing_deg", "speed_mps", "yaw_rate_deg_s", "dt_s", "steering",
+    "steer_levels", "car_length_m", "car_width_m",
+)  # fmt: skip
 
 
 def _build_track(scenario: Any) -> Any:
