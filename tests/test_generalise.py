@@ -110,7 +110,10 @@ def test_a_tiny_run_writes_the_report(files):
     assert {(r["algo"], r["episodes"]) for r in results["rows"]} == {
         ("modified-dqn", 2),
         ("ppo", 2),
+        ("scripted driver (pure pursuit)", 2),
     }
+    scripted = next(r for r in results["rows"] if r["algo"].startswith("scripted"))
+    assert scripted["lap_completion_rate"] == 1.0  # the held-out grid is feasible
     assert (out / "map-good-modified-dqn.png").is_file() and (out / "map-good-ppo.png").is_file()
     assert (out / "learning_curves.png").is_file()
     report = (out / "report.md").read_text()

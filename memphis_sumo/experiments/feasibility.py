@@ -19,7 +19,9 @@ class Feasibility:
     track: str
     laps: int
     episodes: int
-    failures: tuple[tuple[float, float, str], ...]  # (progress, x_m, y_m) where failures ended
+    failures: tuple[tuple[float, float, float], ...]  # (progress, x_m, y_m) where failures ended
+    mean_progress: float = 0.0
+    crashes_per_km: float = 0.0
 
 
 def lap_counts(scenario: Any, episodes: int = 20, seed: int = 1000) -> list[Feasibility]:
@@ -43,5 +45,17 @@ def lap_counts(scenario: Any, episodes: int = 20, seed: int = 1000) -> list[Feas
             for i, good in zip(infos, ok, strict=True)
             if not good
         )
-        results.append(Feasibility(track_scenario.name, sum(ok), episodes, failures))
+        km = sum(float(i["distance_m"]) for i in infos) / 1000.0
+        crashes = sum(bool(i["collision"]) for i in infos)
+        progress = sum(float(i["progress"]) for i in infos) / episodes
+        results.append(
+            Feasibility(
+                track_scenario.name,
+                sum(ok),
+                episodes,
+                failures,
+                progress,
+                crashes / km if km > 0 else float("nan"),
+            )  # fmt: skip
+        )
     return results

@@ -251,6 +251,21 @@ def run_generalise(config: GeneraliseConfig) -> Path:
                 )
                 if seed == config.seeds[0]:
                     results["maps"][(name, algo)] = _trajectory(policies[algo], holdout)
+    from memphis_sumo.experiments.feasibility import lap_counts
+
+    for name, holdout in zip(names, config.holdout, strict=True):
+        [scripted] = lap_counts(holdout, episodes=config.episodes, seed=EVAL_SEED)
+        results["rows"].append(
+            {
+                "circuit": name,
+                "algo": "scripted driver (pure pursuit)",
+                "seed": "-",
+                "lap_completion_rate": scripted.laps / scripted.episodes,
+                "mean_progress": scripted.mean_progress,
+                "crashes_per_km": scripted.crashes_per_km,
+                "episodes": scripted.episodes,
+            }
+        )
     with atomic_directory(Path(config.out), "report") as tmp:
         write_report(tmp, config, results)
     return Path(config.out)

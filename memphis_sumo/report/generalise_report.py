@@ -121,7 +121,9 @@ def write_report(directory: Path, config: Any, results: dict[str, Any]) -> None:
         "",
         "PPO is Stable-Baselines3's PPO with its default hyperparameters on 8 copies of the "
         "same track-set env; it is evaluated in-process by the same episode runner "
-        "(`agents.evaluate.evaluate_policy`) on the same spawn seeds as `evaluate`.",
+        "(`agents.evaluate.evaluate_policy`) on the same spawn seeds as `evaluate`. The "
+        "scripted driver (`envs/pure_pursuit.py`, the env's own controls, same spawns) is the "
+        "feasibility reference: a circuit it cannot lap proves nothing.",
         "",
         "## Training",
         "",
