@@ -180,6 +180,7 @@ class MemphisTrackEnv(gymnasium.Env):
         self.action_space = spaces.Discrete(N_ACTIONS)
         self.steps = 0
         self.lap_completed = False
+        self._time_up = False  # set by _terminated with the episode rule
         self._renderer = None
         self.trail_px: list[tuple[float, float]] = []
         self._spawns = SpawnPool(self.world, SPAWN_BATCH)
@@ -272,15 +273,17 @@ class MemphisTrackEnv(gymnasium.Env):
         return float(self.world.reward[0])
 
     def _terminated(self) -> bool:
-        return self._episode_end()[0]
+        """The shared episode rule (`envs.episode.episode_end`); it also decides truncation,
+        which `_truncated`, called next in `step`, returns."""
+        c = self.config
+        code = int(self.world.istate[0, batch.CTYPE])
+        terminated, self._time_up = _episode_end(
+            code, self.lap_completed, c.end_on_lap, self.steps, c.max_steps
+        )
+        return terminated
 
     def _truncated(self) -> bool:
-        return self._episode_end()[1]
-
-    def _episode_end(self) -> tuple[bool, bool]:
-        code = int(self.world.istate[0, batch.CTYPE])
-        c = self.config
-        return _episode_end(code, self.lap_completed, c.end_on_lap, self.steps, c.max_steps)
+        return self._time_up
 
     def _info(self) -> dict[str, Any]:
         """The info keys of `memphis_sumo.envs.episode`, by the batched env's own formulas."""
