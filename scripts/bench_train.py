@@ -82,6 +82,7 @@ def bench_ours(steps: int, seed: int, torch_update: bool = False) -> Rate:
 
 def bench_sb3(steps: int, seed: int) -> Rate:
     from stable_baselines3 import DQN
+    from stable_baselines3.common.logger import Logger
 
     env = gym.make("MemphisTrack-v0", random_spawn=True)
     model = DQN(
@@ -103,6 +104,8 @@ def bench_sb3(steps: int, seed: int) -> Rate:
         device="cpu",
         verbose=0,
     )
+    # SB3's default logger makes a folder in the temp directory per model: log nowhere
+    model.set_logger(Logger(folder=None, output_formats=[]))
     wall, cpu = time.perf_counter(), time.process_time()
     model.learn(total_timesteps=steps)
     rate = _rate(steps, wall, cpu)

@@ -9,6 +9,7 @@ import pytest
 import memphis_sumo  # noqa: F401  (registers the env)
 
 sb3 = pytest.importorskip("stable_baselines3")
+from stable_baselines3.common.logger import Logger  # noqa: E402
 
 
 def test_sb3_dqn_trains_a_few_hundred_steps():
@@ -24,6 +25,8 @@ def test_sb3_dqn_trains_a_few_hundred_steps():
         seed=0,
         device="cpu",
     )
+    # SB3's default logger makes a folder in the temp directory per model: log nowhere
+    model.set_logger(Logger(folder=None, output_formats=[]))
     model.learn(total_timesteps=400)
     assert model.num_timesteps == 400
     assert model._n_updates > 0  # gradient steps happened

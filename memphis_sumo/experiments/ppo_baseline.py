@@ -40,6 +40,7 @@ def train_ppo(scenario: Path, max_minutes: float, seed: int, out: Path) -> dict:
     import torch
     from stable_baselines3 import PPO
     from stable_baselines3.common.callbacks import BaseCallback
+    from stable_baselines3.common.logger import Logger
     from stable_baselines3.common.vec_env import DummyVecEnv, VecMonitor
 
     from memphis_sumo.scenario import env_factories
@@ -71,6 +72,8 @@ def train_ppo(scenario: Path, max_minutes: float, seed: int, out: Path) -> dict:
             return time.perf_counter() < deadline
 
     model = PPO("MlpPolicy", venv, seed=seed, device="cpu", verbose=0)
+    # SB3's default logger makes a folder in the temp directory per model: log nowhere
+    model.set_logger(Logger(folder=None, output_formats=[]))
     model.learn(total_timesteps=10**9, callback=Budget())
     model.save(str(out / "ppo.zip"))
     with (out / "episodes.csv").open("w", newline="") as fh:
