@@ -41,6 +41,26 @@ def test_single_env_draws_each_track_and_a_seed_repeats_its_draw(track_set):
     env.close()
 
 
+def test_batched_track_set_evaluation_matches_sequential_episode_by_episode(track_set):
+    from memphis_sumo.agents.evaluate import (
+        evaluate_policy,
+        evaluate_track_set_batched,
+        vector_env_like,
+    )
+    from memphis_sumo.agents.priority import PriorityPolicy
+
+    env = make_env(track_set)
+    policy = PriorityPolicy()
+    sequential = evaluate_policy(policy, env, 9, seed=300)
+    batched = evaluate_track_set_batched(
+        policy, env, 9, 300, lambda k, cars: vector_env_like(env.envs[k], cars)
+    )
+    assert [r.seed for r in batched] == list(range(300, 309))
+    assert batched == sequential
+    assert {env.draw_track(300 + k)[0] for k in range(9)} == {0, 1}  # both tracks were driven
+    env.close()
+
+
 def test_vector_env_gives_each_track_a_block_of_cars(track_set):
     _, make_vec = env_factories(TRACK_SET)
     vec = make_vec(5)

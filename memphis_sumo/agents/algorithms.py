@@ -46,6 +46,7 @@ from memphis_sumo.agents.buffer import Batch
 from memphis_sumo.agents.fast_update import FlatAdam, fast_update, same_architecture
 from memphis_sumo.agents.networks import NumpyActor, QNetwork
 from memphis_sumo.agents.priority import priority_bonus
+from memphis_sumo.envs.observation import ObsLayout
 
 AlgoName = Literal["dqn", "double-dqn", "modified-dqn", "vanilla-nn", "priority"]
 ProfileName = Literal["paper", "tuned"]
@@ -358,15 +359,20 @@ def _fused_if_available(build: Callable[[bool | None], torch.optim.Optimizer]):
 
 
 def greedy_actions(
-    q_values: np.ndarray, obs: np.ndarray, config: AgentConfig | None = None
+    q_values: np.ndarray,
+    obs: np.ndarray,
+    config: AgentConfig | None = None,
+    layout: ObsLayout | None = None,
 ) -> np.ndarray:
-    """argmax of the Q-values, plus the priority factor for the modified DQN."""
+    """argmax of the Q-values, plus the priority factor for the modified DQN (its rule reads
+    the rays and steering level where `layout` says they are)."""
     if config is not None and config.flags.priority:
         if q_values.shape[1] != 3:
             raise ValueError(
                 f"the priority factor needs the 3 steering actions, got {q_values.shape[1]}"
             )
-        q_values = q_values + priority_bonus(obs, config.priority_factor, config.priority_margin)
+        bonus = priority_bonus(obs, config.priority_factor, config.priority_margin, layout)
+        q_values = q_values + bonus
     return np.asarray(q_values.argmax(axis=1), dtype=np.int64)
 
 
@@ -376,9 +382,10 @@ def select_actions(
     epsilon: float,
     rng: np.random.Generator,
     config: AgentConfig,
+    layout: ObsLayout | None = None,
 ) -> np.ndarray:
     """Epsilon-greedy over `greedy_actions` (exploration ignores the priority factor)."""
-    actions = greedy_actions(q_values, obs, config)
+    actions = greedy_actions(q_values, obs, config, layout)
     explore = rng.random(actions.shape[0]) < epsilon
     if explore.any():
         actions[explore] = rng.integers(0, q_values.shape[1], size=int(explore.sum()))
@@ -388,11 +395,12 @@ def select_actions(
 class GreedyPolicy:
     """A trained Q-network acting greedily (with the priority factor where the algo has it)."""
 
-    def __init__(self, net: QNetwork, config: AgentConfig) -> None:
+    def __init__(self, net: QNetwork, config: AgentConfig, layout: ObsLayout | None = None) -> None:
         self.net = net.eval()
         self.actor = NumpyActor(net)
         self.config = config
         self.obs_size = net.obs_size
+        self.layout = layout if layout is not None else ObsLayout(rays=net.obs_size)
         self.name = config.algo
 
     def q_values(self, obs: np.ndarray) -> np.ndarray:
@@ -401,7 +409,7 @@ class GreedyPolicy:
     def act(self, obs: np.ndarray) -> np.ndarray:
         """Actions, shape `(N,)`, for observations of shape `(N, obs_size)`."""
         obs = np.asarray(obs, dtype=np.float32).reshape(-1, self.obs_size)
-        return greedy_actions(self.q_values(obs), obs, self.config)
+        return greedy_actions(self.q_values(obs), obs, self.config, self.layout)
 
 
 def config_fields() -> tuple[str, ...]:

@@ -19,19 +19,24 @@ from memphis_sumo.agents.networks import QNetwork
 from memphis_sumo.agents.priority import PriorityPolicy
 from memphis_sumo.atomic import atomic_write_bytes
 from memphis_sumo.config import from_dict, to_dict
+from memphis_sumo.envs.observation import ObsLayout
 from memphis_sumo.errors import UserError
 
 FORMAT = "memphis_sumo.agent"
 VERSION = 1
 
 
-def model_payload(config: AgentConfig, net: QNetwork | None, obs_size: int) -> dict[str, Any]:
-    """The part of every checkpoint that `evaluate` needs: config, sizes, weights."""
+def model_payload(
+    config: AgentConfig, net: QNetwork | None, obs_size: int, layout: ObsLayout | None = None
+) -> dict[str, Any]:
+    """The part of every checkpoint that `evaluate` needs: config, sizes, columns, weights."""
+    layout = layout if layout is not None else ObsLayout(rays=obs_size)
     return {
         "format": FORMAT,
         "version": VERSION,
         "algo": config.algo,
         "obs_size": int(obs_size),
+        "obs_layout": layout.to_dict(),
         "n_actions": 3 if net is None else net.n_actions,
         "agent_config": to_dict(config),
         "q_network": None if net is None else net.state_dict(),
@@ -82,6 +87,16 @@ def config_from_payload(payload: dict[str, Any], path: Path) -> AgentConfig:
     return from_dict(AgentConfig, data, where=f"{path}: agent_config")
 
 
+def layout_from_payload(payload: dict[str, Any], path: Path) -> ObsLayout:
+    """The observation columns a checkpoint's model reads (older ones: all rays)."""
+    try:
+        return ObsLayout.from_dict(
+            payload.get("obs_layout"), int(payload["obs_size"]), f"{path}: checkpoint"
+        )
+    except ValueError as exc:
+        raise UserError(str(exc)) from None
+
+
 def network_from_payload(payload: dict[str, Any], config: AgentConfig, path: Path) -> QNetwork:
     """Rebuild the Q-network and load its weights; a shape mismatch is a UserError."""
     net = QNetwork(
@@ -89,6 +104,7 @@ def network_from_payload(payload: dict[str, Any], config: AgentConfig, path: Pat
         int(payload["n_actions"]),
         config.hidden_sizes,
         config.input_transform,
+        log_columns=layout_from_payload(payload, path).rays,
     )
     state = payload["q_network"]
     if not isinstance(state, dict):
@@ -117,6 +133,7 @@ def load_policy(path: Path, obs_size: int | None = None) -> GreedyPolicy | Prior
             f"{path}: model was trained for {model_obs} sensors, but the environment "
             f"observes {obs_size}"
         )
+    layout = layout_from_payload(payload, path)
     if config.algo == "priority":
-        return PriorityPolicy(model_obs, config.priority_margin)
-    return GreedyPolicy(network_from_payload(payload, config, path), config)
+        return PriorityPolicy(layout, config.priority_margin)
+    return GreedyPolicy(network_from_payload(payload, config, path), config, layout)

@@ -6,7 +6,8 @@ end-on-lap setting). Episode k is reset with seed `seed + k`: random spawns, rep
 
 `evaluate_policy` runs the episodes one after another in a single env; `evaluate_batched` runs
 them side by side in the batched track env (one forward pass for all cars per step), with the
-same spawns and the same per-episode results (tests check it), at a fraction of the cost.
+same spawns and the same per-episode results (tests check it), at a fraction of the cost;
+`evaluate_track_set_batched` does the same for a track set, one batch per track.
 """
 
 from __future__ import annotations
@@ -123,10 +124,17 @@ def evaluate_batched(
     (`seeded_spawn_poses_m`); a car whose episode has ended keeps being stepped (the vector
     env resets it) but its results are frozen, and the round lasts until every car is done.
     """
+    return evaluate_seeds_batched(policy, envs, [seed + k for k in range(episodes)])
+
+
+def evaluate_seeds_batched(
+    policy: Policy, envs: gym.vector.VectorEnv, all_seeds: list[int]
+) -> list[EpisodeResult]:
+    """`evaluate_batched` for any list of reset seeds."""
     n = envs.num_envs
     results: list[EpisodeResult] = []
-    for first in range(0, episodes, n):
-        seeds = [seed + k for k in range(first, min(first + n, episodes))]
+    for first in range(0, len(all_seeds), n):
+        seeds = all_seeds[first : first + n]
         poses = seeded_spawn_poses_m(envs, seeds + [seeds[-1]] * (n - len(seeds)))
         obs, info = envs.reset(options={"poses_m": poses})
         reward = np.zeros(n)
@@ -160,6 +168,31 @@ def evaluate_batched(
                 )
             )
     return results
+
+
+def evaluate_track_set_batched(
+    policy: Policy,
+    env: Any,
+    episodes: int,
+    seed: int,
+    twin: Callable[[int, int], gym.vector.VectorEnv],
+) -> list[EpisodeResult]:
+    """`evaluate_policy`'s episodes on a `MultiTrackEnv`, batched per track.
+
+    Episode k's track and spawn are those of `env.reset(seed=seed + k)` (`draw_track`); the
+    episodes of each track run side by side in `twin(track, cars)`, a vector env of that track.
+    """
+    by_track: dict[int, list[tuple[int, int]]] = {}
+    for k in range(episodes):
+        track, track_seed = env.draw_track(seed + k)
+        by_track.setdefault(track, []).append((k, track_seed))
+    results: list[EpisodeResult | None] = [None] * episodes
+    for track, items in sorted(by_track.items()):
+        vec = twin(track, len(items))
+        runs = evaluate_seeds_batched(policy, vec, [track_seed for _, track_seed in items])
+        for (k, _), run in zip(items, runs, strict=True):
+            results[k] = EpisodeResult(**{**asdict(run), "seed": seed + k})
+    return [r for r in results if r is not None]
 
 
 def vector_env_like(env: gym.Env, num_envs: int) -> gym.vector.VectorEnv | None:

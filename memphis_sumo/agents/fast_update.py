@@ -53,11 +53,14 @@ _SET_BLAS_THREADS = _openblas_thread_setter()
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _log_inputs(obs, out):
-    """`QNetwork`'s log input transform, `log1p(1000 x) / log1p(1000)`, into `out`."""
+def _log_inputs(obs, out, log_columns):
+    """`QNetwork`'s log input transform, `log1p(1000 x) / log1p(1000)` on the first
+    `log_columns` columns (the rays), into `out`; the other columns are copied."""
     for b in range(obs.shape[0]):
-        for k in range(obs.shape[1]):
+        for k in range(log_columns):
             out[b, k] = np.log1p(obs[b, k] * _F32(LOG_SCALE)) * _LOG_NORM
+        for k in range(log_columns, obs.shape[1]):
+            out[b, k] = obs[b, k]
 
 
 @numba.njit(cache=True, error_model="numpy")
@@ -285,11 +288,11 @@ def _forward(
     layers: list[tuple[np.ndarray, np.ndarray]],
     obs: np.ndarray,
     acts: list[np.ndarray],
-    log_inputs: bool,
+    log_columns: int,
 ) -> np.ndarray:
     """Q-values of `obs` into `acts[-1]`; `acts[l]` is layer l's input (acts[0] the obs)."""
-    if log_inputs:
-        _log_inputs(obs, acts[0])
+    if log_columns:
+        _log_inputs(obs, acts[0], log_columns)
         x = acts[0]
     else:
         x = acts[0] = obs
@@ -309,6 +312,7 @@ def same_architecture(a: QNetwork, b: QNetwork) -> bool:
         and a.n_actions == b.n_actions
         and a.hidden_sizes == b.hidden_sizes
         and a.input_transform == b.input_transform
+        and a.log_columns == b.log_columns
     )
 
 
@@ -334,14 +338,14 @@ def fast_update(
     try:
         group = optimizer.param_groups[0]
         work = optimizer.workspace(obs.shape[0])
-        log_inputs = online.input_transform == "log"
+        log_columns = online.log_columns if online.input_transform == "log" else 0
         layers = numpy_layers(online)
         # -- forward: target values of the next states, then the online Q-values ------------
-        q_next = _forward(numpy_layers(target), next_obs, work.acts_next, log_inputs)
+        q_next = _forward(numpy_layers(target), next_obs, work.acts_next, log_columns)
         q_next_online = q_next
         if double_q:
-            q_next_online = _forward(layers, next_obs, work.acts_next_online, log_inputs)
-        q = _forward(layers, obs, work.acts, log_inputs)
+            q_next_online = _forward(layers, next_obs, work.acts_next_online, log_columns)
+        q = _forward(layers, obs, work.acts, log_columns)
         # -- loss, then backward layer by layer into the flat gradient -----------------------
         deltas, grads, acts = work.deltas, work.grad_layers, work.acts
         last = len(layers) - 1

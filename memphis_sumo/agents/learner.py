@@ -22,18 +22,30 @@ from memphis_sumo.agents.algorithms import (
 )
 from memphis_sumo.agents.buffer import ReplayBuffer, batch_from_arrays
 from memphis_sumo.agents.networks import NumpyActor, QNetwork
+from memphis_sumo.envs.observation import ObsLayout
 
 
 class Learner:
     """Online + target Q-networks, Adam, replay memory and RNG, seeded from `seed`."""
 
-    def __init__(self, config: AgentConfig, obs_size: int, n_actions: int, seed: int) -> None:
+    def __init__(
+        self,
+        config: AgentConfig,
+        obs_size: int,
+        n_actions: int,
+        seed: int,
+        layout: ObsLayout | None = None,
+    ) -> None:
+        """`layout`: the env's observation columns (None: all rays), for the log transform and
+        the priority rule."""
         self.config = config
         self.flags = config.flags
+        self.layout = layout if layout is not None else ObsLayout(rays=obs_size)
         torch.manual_seed(seed)
         self.rng = np.random.default_rng(seed)
-        self.q_net = QNetwork(obs_size, n_actions, config.hidden_sizes, config.input_transform)
-        self.target_net = QNetwork(obs_size, n_actions, config.hidden_sizes, config.input_transform)
+        net_args = (obs_size, n_actions, config.hidden_sizes, config.input_transform)
+        self.q_net = QNetwork(*net_args, log_columns=self.layout.rays)
+        self.target_net = QNetwork(*net_args, log_columns=self.layout.rays)
         self.target_net.load_state_dict(self.q_net.state_dict())
         self.target_net.requires_grad_(False)
         self._bootstrap_net = bootstrap_network(self.flags, self.q_net, self.target_net)
@@ -45,7 +57,7 @@ class Learner:
 
     def act(self, obs: np.ndarray, epsilon: float) -> np.ndarray:
         """Epsilon-greedy actions on Q (plus the priority factor where the algo has one)."""
-        return select_actions(self._actor(obs), obs, epsilon, self.rng, self.config)
+        return select_actions(self._actor(obs), obs, epsilon, self.rng, self.config, self.layout)
 
     def store(self, *transitions: np.ndarray) -> None:
         """Keep (obs, actions, rewards, next_obs, terminated, truncated) in the replay memory,

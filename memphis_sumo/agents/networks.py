@@ -21,7 +21,8 @@ class QNetwork(nn.Module):
 
     `input_transform="log"` (no parameters) feeds `log1p(1000 x) / log1p(1000)` instead of the
     readings `x` (distance / 1000 px): near walls read ~0.01 and far ones ~0.7, and the log
-    spreads the near range the car must react to over [0, 1].
+    spreads the near range the car must react to over [0, 1]. It applies to the first
+    `log_columns` columns (the rays; None: all), not to a steering level, speed or signal.
     """
 
     def __init__(
@@ -30,6 +31,7 @@ class QNetwork(nn.Module):
         n_actions: int = 3,
         hidden_sizes: Sequence[int] = (64, 64),
         input_transform: str = "identity",
+        log_columns: int | None = None,
     ) -> None:
         super().__init__()
         if obs_size < 1 or n_actions < 1 or any(h < 1 for h in hidden_sizes):
@@ -43,6 +45,9 @@ class QNetwork(nn.Module):
             )
         self.input_transform = input_transform
         self.obs_size = int(obs_size)
+        self.log_columns = self.obs_size if log_columns is None else int(log_columns)
+        if not 0 <= self.log_columns <= self.obs_size:
+            raise ValueError(f"log_columns: expected 0..{obs_size}, got {log_columns}")
         self.n_actions = int(n_actions)
         self.hidden_sizes = tuple(int(h) for h in hidden_sizes)
         layers: list[nn.Module] = []
@@ -76,7 +81,9 @@ class QNetwork(nn.Module):
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         """Q-values, shape `(batch, n_actions)`, for observations of shape `(batch, obs_size)`."""
         if self.input_transform == "log":
-            obs = torch.log1p(obs * LOG_SCALE) * (1.0 / math.log1p(LOG_SCALE))
+            k = self.log_columns
+            rays = torch.log1p(obs[:, :k] * LOG_SCALE) * (1.0 / math.log1p(LOG_SCALE))
+            obs = rays if k == self.obs_size else torch.cat([rays, obs[:, k:]], dim=1)
         return self.layers(obs)
 
 
@@ -123,12 +130,16 @@ class NumpyActor:
         linears = [m for m in net.layers if isinstance(m, nn.Linear)]
         self.weights = [m.weight.detach().numpy() for m in linears]  # (out, in) views
         self.biases = [m.bias.detach().numpy() for m in linears]
-        self.log_inputs = net.input_transform == "log"
+        self.log_columns = net.log_columns if net.input_transform == "log" else 0
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
         x = np.asarray(obs, dtype=np.float32)
-        if self.log_inputs:
-            x = np.log1p(x * np.float32(LOG_SCALE)) * np.float32(1.0 / math.log1p(LOG_SCALE))
+        if self.log_columns:
+            x = x.copy()
+            k = self.log_columns
+            x[:, :k] = np.log1p(x[:, :k] * np.float32(LOG_SCALE)) * np.float32(
+                1.0 / math.log1p(LOG_SCALE)
+            )
         last = len(self.weights) - 1
         for i, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
             x = np.einsum("bi,oi->bo", x, w)

@@ -10,31 +10,46 @@ from __future__ import annotations
 import numpy as np
 
 from memphis_sumo.envs.actions import LEFT, N_ACTIONS, RIGHT, STRAIGHT
+from memphis_sumo.envs.observation import ObsLayout
 
 
-def priority_actions(obs: np.ndarray, margin: float = 0.1) -> np.ndarray:
-    """The rule's action for each row of `obs` (shape `(N, n_sensors)` or `(n_sensors,)`).
+def priority_actions(
+    obs: np.ndarray, margin: float = 0.1, layout: ObsLayout | None = None
+) -> np.ndarray:
+    """The rule's action for each row of `obs` (shape `(N, n_obs)` or `(n_obs,)`).
 
-    LEFT when the left half of the sensors reads more free space than the right half by more
-    than `margin` (relative to their sum), RIGHT in the mirror case, otherwise STRAIGHT.
+    The side: left when the left half of the rays reads more free space than the right half
+    by more than `margin` (relative to their sum), right in the mirror case, else neither.
+    The paper's car (no steering column in `layout`; None: every column is a ray) steers to
+    that side: LEFT, RIGHT or STRAIGHT. A rate-steered car whose steering level is observed
+    moves the level toward full lock on that side, or back to straight when neither side is
+    freer (STRAIGHT would hold a turn).
     """
     obs = np.asarray(obs, dtype=np.float64)
     rows = obs.reshape(-1, obs.shape[-1])
-    half = rows.shape[1] // 2
+    layout = layout if layout is not None else ObsLayout(rays=rows.shape[1])
+    half = layout.rays // 2
     if half == 0:  # one sensor: no sides to compare
         return np.full(rows.shape[0], STRAIGHT, dtype=np.int64)
     left = rows[:, :half].sum(axis=1)
-    right = rows[:, -half:].sum(axis=1)
+    right = rows[:, layout.rays - half : layout.rays].sum(axis=1)
     balance = (left - right) / np.maximum(left + right, 1e-9)  # in [-1, 1]
-    actions = np.full(rows.shape[0], STRAIGHT, dtype=np.int64)
-    actions[balance > margin] = LEFT
-    actions[balance < -margin] = RIGHT
-    return actions
+    side = np.where(balance > margin, 1, np.where(balance < -margin, -1, 0))
+    if layout.steer_column is None:
+        return np.choose(side + 1, (RIGHT, STRAIGHT, LEFT)).astype(np.int64)
+    levels = layout.steer_levels
+    level = np.rint((rows[:, layout.steer_column] - 0.5) * 2.0 * levels)
+    target = side * levels
+    return np.where(level < target, LEFT, np.where(level > target, RIGHT, STRAIGHT)).astype(
+        np.int64
+    )
 
 
-def priority_bonus(obs: np.ndarray, factor: float, margin: float = 0.1) -> np.ndarray:
+def priority_bonus(
+    obs: np.ndarray, factor: float, margin: float = 0.1, layout: ObsLayout | None = None
+) -> np.ndarray:
     """The priority factor as an `(N, 3)` array to add to Q-values: `factor` on the rule's action."""
-    actions = priority_actions(obs, margin)
+    actions = priority_actions(obs, margin, layout)
     bonus = np.zeros((actions.shape[0], N_ACTIONS), dtype=np.float32)
     bonus[np.arange(actions.shape[0]), actions] = factor
     return bonus
@@ -45,14 +60,16 @@ class PriorityPolicy:
 
     name = "priority"
 
-    def __init__(self, obs_size: int = 7, margin: float = 0.1) -> None:
-        self.obs_size = int(obs_size)
+    def __init__(self, layout: ObsLayout | int = 7, margin: float = 0.1) -> None:
+        """`layout`: the observation's columns, or the number of rays (no steering column)."""
+        self.layout = layout if isinstance(layout, ObsLayout) else ObsLayout(rays=int(layout))
+        self.obs_size = self.layout.size
         self.margin = float(margin)
 
     def act(self, obs: np.ndarray) -> np.ndarray:
         """Actions, shape `(N,)`, for observations of shape `(N, obs_size)`; columns past
-        obs_size (a traffic env's speed and signal) are ignored."""
-        return priority_actions(np.asarray(obs)[..., : self.obs_size], self.margin)
+        the layout's (a traffic env's speed and signal) are ignored."""
+        return priority_actions(np.asarray(obs)[..., : self.obs_size], self.margin, self.layout)
 
 
 class SpeedAwarePriorityPolicy:

@@ -3,7 +3,7 @@
 The best of many short evaluations is an optimistic pick, so a candidate that beats the best
 score must hold up on `confirm_episodes` more (fresh) episodes, and only its score on all of
 them can replace best.pt. Evaluations run side by side in the batched track env where the eval
-env is the plain track env (the same episodes as one after another, much faster).
+env is the plain track env or a track set (the same episodes as one after another, much faster).
 """
 
 from __future__ import annotations
@@ -21,11 +21,13 @@ from memphis_sumo.agents.evaluate import (
     Policy,
     evaluate_batched,
     evaluate_policy,
+    evaluate_track_set_batched,
     score,
     summarise,
     vector_env_like,
 )
 from memphis_sumo.agents.run_log import EpisodeLog
+from memphis_sumo.envs.multi_track import MultiTrackEnv
 
 EVAL_BATCH = 100  # most cars per batched evaluation round (more episodes: several rounds)
 
@@ -53,9 +55,13 @@ class BestModelKeeper:
         self.best_score = best_score
         self.on_evaluation = on_evaluation
         self._vector_envs: dict[int, gym.vector.VectorEnv | None] = {}  # by cars; None: no twin
+        self._track_twins: dict[tuple[int, int], gym.vector.VectorEnv] = {}  # by (track, cars)
 
     def run(self, policy: Policy, episodes: int, first_seed: int) -> list[EpisodeResult]:
         """Greedy episodes `first_seed + k`, batched where the eval env allows it."""
+        base = self.eval_env.unwrapped
+        if isinstance(base, MultiTrackEnv):
+            return evaluate_track_set_batched(policy, base, episodes, first_seed, self._twin)
         cars = min(episodes, EVAL_BATCH)
         if cars not in self._vector_envs:
             self._vector_envs[cars] = vector_env_like(self.eval_env, cars)
@@ -63,6 +69,14 @@ class BestModelKeeper:
         if vec is None:  # e.g. a traffic env: one episode after another
             return evaluate_policy(policy, self.eval_env, episodes, first_seed)
         return evaluate_batched(policy, vec, episodes, first_seed)
+
+    def _twin(self, track: int, episodes: int) -> gym.vector.VectorEnv:
+        """A vector env of one track of the eval track set (kept for the next evaluation)."""
+        cars = min(episodes, EVAL_BATCH)
+        key = (track, cars)
+        if key not in self._track_twins:
+            self._track_twins[key] = vector_env_like(self.eval_env.unwrapped.envs[track], cars)
+        return self._track_twins[key]
 
     def evaluate(
         self,
@@ -106,7 +120,7 @@ class BestModelKeeper:
             save_checkpoint(self.path, record)
 
     def close(self) -> None:
-        for vec in self._vector_envs.values():
+        for vec in [*self._vector_envs.values(), *self._track_twins.values()]:
             if vec is not None:
                 vec.close()
         self.eval_env.close()

@@ -31,7 +31,7 @@ import numpy as np
 import torch
 
 from memphis_sumo.agents.algorithms import AgentConfig, GreedyPolicy, epsilon_at
-from memphis_sumo.agents.checkpoint import load_checkpoint, model_payload
+from memphis_sumo.agents.checkpoint import layout_from_payload, load_checkpoint, model_payload
 from memphis_sumo.agents.evaluate import Policy
 from memphis_sumo.agents.learner import Learner
 from memphis_sumo.agents.priority import PriorityPolicy, priority_actions
@@ -49,6 +49,7 @@ from memphis_sumo.agents.run_state import (
 )
 from memphis_sumo.agents.selection import BestModelKeeper
 from memphis_sumo.config import to_dict
+from memphis_sumo.envs.observation import layout_of
 from memphis_sumo.errors import UserError
 from memphis_sumo.scenario.factories import EnvFactory, VecFactory
 
@@ -125,15 +126,15 @@ def train(
     run = _Session(config, Path(out_dir), make_env, make_vec, make_eval_env, resume, on_evaluation)
     if cfg.algo == "priority":
         return log_rule_policy(run, progress_bar)
-    learner = Learner(cfg, run.obs_size, run.n_actions, config.seed)
+    learner = Learner(cfg, run.obs_size, run.n_actions, config.seed, run.layout)
     if run.saved is not None:
         run.check_saved_fits(learner)
         learner.load_state_dict(run.saved["q_network"], run.saved["training"])
     run.open_log()
-    policy = GreedyPolicy(learner.q_net, cfg)
+    policy = GreedyPolicy(learner.q_net, cfg, run.layout)
 
     def model() -> dict[str, Any]:
-        return model_payload(cfg, learner.q_net, run.obs_size)
+        return model_payload(cfg, learner.q_net, run.obs_size, run.layout)
 
     obs = run.reset_envs()
     progress = TrainProgress(run.budget, run.counters, cfg.algo, progress_bar)
@@ -178,11 +179,11 @@ def train(
 def log_rule_policy(run: _Session, progress_bar: bool) -> TrainResult:
     """The `priority` rule's episodes in the same logs as a training run (it learns nothing)."""
     cfg = run.config.agent
-    policy = PriorityPolicy(run.obs_size, cfg.priority_margin)
+    policy = PriorityPolicy(run.layout, cfg.priority_margin)
     run.open_log()
 
     def model() -> dict[str, Any]:
-        return model_payload(cfg, None, run.obs_size)
+        return model_payload(cfg, None, run.obs_size, run.layout)
 
     obs = run.reset_envs()
     progress = TrainProgress(run.budget, run.counters, cfg.algo, progress_bar)
@@ -190,7 +191,7 @@ def log_rule_policy(run: _Session, progress_bar: bool) -> TrainResult:
     while not run.done:
         epsilon = epsilon_at(cfg, run.counters.episode, run.counters.global_step)
         obs, rewards, terminated, truncated, infos = run.envs.step(
-            priority_actions(obs, cfg.priority_margin)
+            priority_actions(obs, cfg.priority_margin, run.layout)
         )
         valid = ~reset_step
         crashed = terminated & info_array(infos, "collision", run.config.num_envs, 1.0).astype(bool)
@@ -234,6 +235,7 @@ class _Session:
             raise UserError(f"vector env autoreset mode {mode!r}: expected next-step autoreset")
         self.eval_env = (make_eval_env or make_env)()
         self.obs_size = int(np.prod(self.envs.single_observation_space.shape))
+        self.layout = layout_of(self.envs, self.obs_size)
         self.n_actions = int(self.envs.single_action_space.n)
         self.budget = Budget(config.episodes, config.max_minutes, config.max_env_steps)
         self.counters = Counters()
@@ -258,6 +260,13 @@ class _Session:
                 f"{self.out_dir / 'last.pt'}: the saved run observes {saved[0]} values and has "
                 f"{saved[1]} actions, these envs {now[0]} and {now[1]}; resume with the run's own "
                 "scenario, or train into another --out"
+            )
+        saved_layout = layout_from_payload(self.saved, self.out_dir / "last.pt")
+        if saved_layout != self.layout:
+            raise UserError(
+                f"{self.out_dir / 'last.pt'}: the saved run observes {saved_layout}, these "
+                f"envs {self.layout}; resume with the run's own scenario, or train into "
+                "another --out"
             )
 
     def open_log(self) -> None:

@@ -85,11 +85,34 @@ def speed_aware_policy(env):
     if c.steering == "rate":  # the lane-keeping rule (agents/lane_rule.py)
         from memphis_sumo.agents.lane_rule import LaneKeepingPolicy
 
-        return LaneKeepingPolicy(
+        rule = LaneKeepingPolicy(
             c.num_sensors, c.sensor_spacing_deg, ray_range_m, t.speed_norm_mps,
             t.signal_range_m, c.yaw_rate_deg_s, c.steer_levels, c.dt_s,
         )  # fmt: skip
-    return SpeedAwarePriorityPolicy(c.num_sensors, ray_range_m, t.speed_norm_mps, t.signal_range_m)
+    else:
+        rule = SpeedAwarePriorityPolicy(
+            c.num_sensors, ray_range_m, t.speed_norm_mps, t.signal_range_m
+        )
+    return WithoutColumn(rule, c.num_sensors) if c.observe_steer else rule
+
+
+class WithoutColumn:
+    """A rule written for observations without column `column` (the steering level: the
+    lane-keeping rule tracks its own), on an env that observes it."""
+
+    def __init__(self, policy, column: int) -> None:
+        self.policy, self.column = policy, column
+        self.name = policy.name
+        self.obs_size = policy.obs_size + 1
+
+    def reset(self) -> None:
+        if hasattr(self.policy, "reset"):
+            self.policy.reset()
+
+    def act(self, obs):
+        import numpy as np
+
+        return self.policy.act(np.delete(np.asarray(obs), self.column, axis=-1))
 
 
 def load_agent(model: Path | None, policy: str | None, obs_size: int, n_actions: int, env=None):
@@ -104,7 +127,7 @@ def load_agent(model: Path | None, policy: str | None, obs_size: int, n_actions:
             return speed_aware_policy(env)
         if policy != "priority":  # pragma: no cover - argparse choices
             raise UserError(f"--policy: expected 'priority' or 'speed-aware', got {policy!r}")
-        return PriorityPolicy(env.config.num_sensors if env is not None else obs_size)
+        return PriorityPolicy(env.config.obs_layout if env is not None else obs_size)
     from memphis_sumo.agents.checkpoint import load_policy
 
     agent = load_policy(model, obs_size=obs_size)

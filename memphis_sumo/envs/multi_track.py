@@ -31,6 +31,9 @@ def _check_same_spaces(envs: Sequence[Any], where: str) -> None:
             obs_a, obs_b = first.single_observation_space, env.single_observation_space
         if obs_a != obs_b:
             raise UserError(f"{where}: track {k} observes {obs_b}, track 0 {obs_a}")
+        layout_a, layout_b = first.metadata.get("obs_layout"), env.metadata.get("obs_layout")
+        if layout_a != layout_b:
+            raise UserError(f"{where}: track {k} observes {layout_b}, track 0 {layout_a}")
 
 
 class MultiTrackEnv(gymnasium.Env):
@@ -51,6 +54,7 @@ class MultiTrackEnv(gymnasium.Env):
         _check_same_spaces(self.envs, "MultiTrackEnv")
         self.names = list(names) if names is not None else [str(k) for k in range(len(configs))]
         self.render_mode = render_mode
+        self.metadata = {**self.metadata, "obs_layout": self.envs[0].metadata["obs_layout"]}
         self.observation_space = self.envs[0].observation_space
         self.action_space = self.envs[0].action_space
         self.current = 0
@@ -68,6 +72,13 @@ class MultiTrackEnv(gymnasium.Env):
             seed=int(self.np_random.integers(2**31)), options=options
         )
         return obs, self._tag(info)
+
+    def draw_track(self, seed: int) -> tuple[int, int]:
+        """(track, that track env's reset seed) of `reset(seed=seed)`, without resetting: what
+        a batched evaluation needs to run the same episodes side by side."""
+        rng, _ = gymnasium.utils.seeding.np_random(seed)
+        track = int(rng.integers(len(self.envs)))
+        return track, int(rng.integers(2**31))
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         obs, reward, terminated, truncated, info = self.envs[self.current].step(action)
@@ -120,6 +131,7 @@ class MultiTrackVectorEnv(VectorEnv):
         self._track_of_car = np.concatenate(
             [np.full(n, k, dtype=np.int64) for k, n in enumerate(counts)]
         )
+        self.metadata = {**self.metadata, "obs_layout": self.envs[0].metadata["obs_layout"]}
         self.single_observation_space = self.envs[0].single_observation_space
         self.single_action_space = self.envs[0].single_action_space
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)

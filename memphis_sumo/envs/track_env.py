@@ -2,8 +2,10 @@
 
 Constant speed, three actions (LEFT, RIGHT, STRAIGHT; memphis_sumo.envs.actions), seven
 normalised distance sensors at the front of the car, +5 per step, -20 and the end of the
-episode on a collision. `step` follows HighwayEnv's template and every stage is a method a
-subclass may override (the traffic env does):
+episode on a collision (the paper's game, the defaults; `steering`, `observe_steer` and
+`reward_progress_per_m` make it a street-driving task, see TrackEnvConfig). `step` follows
+HighwayEnv's template and every stage is a method a subclass may override (the traffic env
+does):
 
     _simulate(action) -> _observe() -> _reward() -> _terminated() / _truncated() -> _info()
 
@@ -32,8 +34,10 @@ from gymnasium import spaces
 
 from memphis_sumo.envs.actions import N_ACTIONS, STRAIGHT
 from memphis_sumo.envs.episode import episode_end, info_floats
+from memphis_sumo.envs.observation import ObsLayout
 from memphis_sumo.errors import UserError
 from memphis_sumo.sim import batch
+from memphis_sumo.sim.batch import ROUTE_MAX
 from memphis_sumo.sim.rays import EMPTY_OBSTACLES
 from memphis_sumo.sim.world import CarParams, CarWorld, SpawnPool
 from memphis_sumo.track import RasteriseConfig
@@ -61,6 +65,10 @@ class TrackEnvConfig:
     end_on_lap: bool = True  # terminate when a full lap (progress >= 1) is completed
     reward_step: float = 5.0  # per step without collision
     reward_crash: float = -20.0  # on collision (the episode terminates)
+    # plus this per metre of progress along the circuit, minus it per metre driven backwards
+    # (0: the paper's reward). The paper's +5 a step pays a car that turns round in a wide
+    # street as much as one that drives on; a progress reward pays only for the circuit
+    reward_progress_per_m: float = 0.0
     # centreline segments searched each side of the last projection (None: enough to cover
     # twice a step's travel on the circuit's shortest stretch)
     progress_window: int | None = None
@@ -70,6 +78,17 @@ class TrackEnvConfig:
     # levels), fine enough to follow curved and diagonal streets; full lock in 0.6 s.
     steering: Literal["paper", "rate"] = "paper"
     steer_levels: int = 3  # "rate" steering: yaw-rate levels each side of straight
+    # "rate" steering: append the steering level to the rays (envs.observation.steer_feature:
+    # 0.5 straight, 0/1 full right/left). A real car knows where its wheel is; without it the
+    # rays alone do not say whether the car is turning, and the same reading needs different
+    # actions (DQN on the campus loop: laps in 46 of the last 200 episodes of a 3-minute run
+    # with the paper's steering, 0 with rate steering unobserved)
+    observe_steer: bool = False
+    # a route cue per distance: the bearing, relative to the car's heading, of the circuit's
+    # point that far ahead along the route (envs.observation.route_feature), as a navigation
+    # system would show it; () off (the paper's car). The rays alone cannot tell the street a
+    # circuit turns into from a side street at a junction; e.g. (10.0, 25.0)
+    route_cue_m: tuple[float, ...] = ()
     track: RasteriseConfig | None = None  # raster + circuit to build/load (None: defaults)
     track_dir: Path | None = None  # a rasterised track directory to load instead
     render_view: Literal["full", "follow"] = "full"  # whole circuit, or a window on the car
@@ -97,8 +116,24 @@ class TrackEnvConfig:
         for name, ok, expected in checks:
             if not ok:
                 raise ValueError(f"{name}: expected {expected}, got {getattr(self, name)!r}")
+        if len(self.route_cue_m) > ROUTE_MAX or any(not d > 0 for d in self.route_cue_m):
+            raise ValueError(
+                f"route_cue_m: expected at most {ROUTE_MAX} distances > 0, got {self.route_cue_m}"
+            )
+        if self.observe_steer and self.steering != "rate":
+            raise ValueError(
+                f"observe_steer: needs steering = 'rate' (the paper's car has no steering "
+                f"state), got steering = {self.steering!r}"
+            )
         if self.render_view not in ("full", "follow"):
             raise ValueError(f"render_view: expected 'full' or 'follow', got {self.render_view!r}")
+
+    @property
+    def obs_layout(self) -> ObsLayout:
+        """The observation's columns: the rays, the steering level, the route cues."""
+        return ObsLayout(
+            self.num_sensors, self.steer_levels if self.observe_steer else 0, len(self.route_cue_m)
+        )
 
     def car_params(self) -> CarParams:
         names = {f.name for f in dataclasses.fields(CarParams)}
@@ -151,8 +186,8 @@ def cached_track(config: TrackEnvConfig):
     return track
 
 
-def obs_space(num_sensors: int) -> spaces.Box:
-    return spaces.Box(0.0, 1.0, (num_sensors,), dtype=np.float32)
+def obs_space(size: int) -> spaces.Box:
+    return spaces.Box(0.0, 1.0, (size,), dtype=np.float32)
 
 
 class MemphisTrackEnv(gymnasium.Env):
@@ -173,10 +208,14 @@ class MemphisTrackEnv(gymnasium.Env):
                 f"render_mode: expected one of {self.metadata['render_modes']}, got {render_mode!r}"
             )
         self.render_mode = render_mode
-        self.metadata = {**self.metadata, "render_fps": self.config.render_fps}
+        self.metadata = {
+            **self.metadata,
+            "render_fps": self.config.render_fps,
+            "obs_layout": self.config.obs_layout,
+        }
         self.track = track if track is not None else cached_track(self.config)
         self.world = CarWorld(self.track, self.config.car_params(), 1)
-        self.observation_space = obs_space(self.config.num_sensors)
+        self.observation_space = obs_space(self.config.obs_layout.size)
         self.action_space = spaces.Discrete(N_ACTIONS)
         self.steps = 0
         self.lap_completed = False

@@ -105,8 +105,9 @@ class MemphisTrafficEnv(MemphisTrackEnv):
         self._speed_control = traffic.action_set == "steer+speed"
         if self._speed_control:
             self.action_space = spaces.Discrete(STEER_SPEED_ACTIONS)
-        n_obs = config.num_sensors + int(traffic.observe_speed) + 2 * int(traffic.observe_signal)
-        if n_obs != config.num_sensors:
+        base = config.obs_layout.size
+        n_obs = base + int(traffic.observe_speed) + 2 * int(traffic.observe_signal)
+        if n_obs != base:
             self.observation_space = spaces.Box(0.0, 1.0, (n_obs,), dtype=np.float32)
         if traffic.signals_required and not net_has_signals(self.net_file):
             raise UserError(

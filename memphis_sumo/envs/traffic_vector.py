@@ -44,7 +44,8 @@ def _worker(remote: Any, env_fn: Callable[[], gym.Env]) -> None:
                 elif cmd == "reset":
                     remote.send(("ok", env.reset(**data)))
                 elif cmd == "spaces":
-                    remote.send(("ok", (env.observation_space, env.action_space)))
+                    layout = env.metadata.get("obs_layout")
+                    remote.send(("ok", (env.observation_space, env.action_space, layout)))
                 elif cmd == "close":
                     break
             except Exception as exc:  # an env error: report it, the parent raises
@@ -72,7 +73,9 @@ class RestartingVectorEnv(gym.vector.VectorEnv):
         self._remotes: list[Any] = [None] * self.num_envs
         for i in range(self.num_envs):
             self._start(i)
-        self.single_observation_space, self.single_action_space = self._call(0, "spaces", None)
+        spaces = self._call(0, "spaces", None)
+        self.single_observation_space, self.single_action_space, layout = spaces
+        self.metadata = {**self.metadata, "obs_layout": layout}
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self._autoreset = np.zeros(self.num_envs, dtype=bool)

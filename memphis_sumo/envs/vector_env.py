@@ -131,7 +131,8 @@ class MemphisTrackVectorEnv(VectorEnv):
         self.num_envs = int(num_envs)
         self.track = track if track is not None else cached_track(self.config)
         self.world = CarWorld(self.track, self.config.car_params(), self.num_envs, parallel)
-        self.single_observation_space = obs_space(self.config.num_sensors)
+        self.metadata = {**self.metadata, "obs_layout": self.config.obs_layout}
+        self.single_observation_space = obs_space(self.config.obs_layout.size)
         self.single_action_space = spaces.Discrete(N_ACTIONS)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)

@@ -75,7 +75,7 @@ def check_inputs(config: GeneraliseConfig) -> list[Any]:
 # the car's sensors and controls: a held-out file must agree with the training set on them
 CONTROL_KEYS = (
     "num_sensors", "sensor_spacing_deg", "speed_mps", "yaw_rate_deg_s", "dt_s", "steering",
-    "steer_levels", "car_length_m", "car_width_m",
+    "steer_levels", "observe_steer", "route_cue_m", "car_length_m", "car_width_m",
 )  # fmt: skip
 
 

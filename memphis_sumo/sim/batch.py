@@ -22,7 +22,7 @@ import numpy as np
 from memphis_sumo.sim.collision import footprint_hits_mask, rect_hits_obstacle
 from memphis_sumo.sim.cone import sector_of_angle
 from memphis_sumo.sim.kinematics import STEER_SIGN, advance, steer_of
-from memphis_sumo.sim.progress import progress_kernel
+from memphis_sumo.sim.progress import point_ahead, progress_kernel
 from memphis_sumo.sim.rays import clip_by_obstacles, trace_rays
 
 # state columns
@@ -46,8 +46,13 @@ COLLISION_NAMES = (None, "road", "vehicle")
     P_REWARD_CRASH,
     P_WINDOW,
     P_STEER_LEVELS,  # 0: the paper's steering; n > 0: "rate" steering with n levels a side
-) = range(10)
-N_PARAMS = 10
+    P_REWARD_PROGRESS,  # reward per pixel of progress along the circuit (negative backwards)
+    P_OBSERVE_STEER,  # 1: a steering-level column after the rays
+    P_ROUTE_COUNT,  # route cues after those (0..ROUTE_MAX), looking P_ROUTE_0.. px ahead
+    P_ROUTE_0,
+) = range(14)
+ROUTE_MAX = 4
+N_PARAMS = P_ROUTE_0 + ROUTE_MAX
 
 
 @numba.njit(cache=True)
@@ -111,7 +116,6 @@ def _step_range(
                 ctype = COLLISION_VEHICLE
         istate[i, CTYPE] = ctype
         istate[i, HIT] = hit
-        reward_out[i] = params[P_REWARD_CRASH] if ctype != COLLISION_NONE else params[P_REWARD_STEP]
         # sensors from the middle of the car's front edge
         sx = x + offset * ch
         sy = y - offset * sh
@@ -135,12 +139,32 @@ def _step_range(
         state[i, S] = s_new
         istate[i, SEG] = seg
         state[i, PROGRESS] += ds / length_px
+        if ctype != COLLISION_NONE:
+            reward_out[i] = params[P_REWARD_CRASH]
+        else:
+            reward_out[i] = params[P_REWARD_STEP] + params[P_REWARD_PROGRESS] * ds
     trace_rays(block_index, cone_table, ox, oy, dx, dy, sector, max_range, dist)
     clip_by_obstacles(ox, oy, dx, dy, obstacles, dist)
     inv_range = 1.0 / max_range
+    steer_column = params[P_OBSERVE_STEER] > 0.0  # (envs.observation.steer_feature)
+    inv_levels = 1.0 / max(levels, 1)
+    n_route = int(params[P_ROUTE_COUNT])
+    route_col = n_rays + (1 if steer_column else 0)
     for i in range(lo, hi):
         for j in range(n_rays):
             obs_out[i, j] = dist[(i - lo) * n_rays + j] * inv_range
+        if steer_column:
+            obs_out[i, n_rays] = 0.5 + 0.5 * istate[i, STEER] * inv_levels
+        for r in range(
+            n_route
+        ):  # bearing of the route point ahead (envs.observation.route_feature)
+            tx, ty = point_ahead(
+                centre_x_px, centre_y_px, cum_s_px, state[i, S], istate[i, SEG],
+                params[P_ROUTE_0 + r],
+            )  # fmt: skip
+            bearing = math.atan2(state[i, Y] - ty, tx - state[i, X]) - state[i, H]
+            bearing = (bearing + math.pi) % (2.0 * math.pi) - math.pi
+            obs_out[i, route_col + r] = 0.5 + 0.5 * bearing / math.pi
 
 
 @numba.njit(cache=True)
@@ -168,6 +192,8 @@ def batch_step(
     `centre_y_px` (M,) is the closed circuit centreline in pixels (col, row; last point ==
     first) with `cum_s_px` (M,) its cumulative arc length; `obstacles` (K, 5) the oriented
     rectangles (shared by all cars); `actions` (N,) int64 in {0 LEFT, 1 RIGHT, 2 STRAIGHT}.
+    `obs_out` (N, R + extra) gets the R rays' readings, then the steering level and the route
+    cues where the params ask for them (`envs.observation.ObsLayout`).
     """
     _step_range(
         block_index,

@@ -41,7 +41,10 @@ def build_track_maps(mask: np.ndarray) -> TrackMaps:
 
 
 _CACHE: dict[tuple, TrackMaps] = {}
-_CACHE_SIZE = 4
+# tracks kept, least recently used dropped first: a track set's envs each hold all its tracks,
+# so the cache must hold a whole set (with 4, a 5-track set rebuilt every map for every env:
+# 8 PPO envs of many_streets took ~100 s to make instead of seconds); ~9 MB a track
+_CACHE_SIZE = 16
 
 
 def cached_track_maps(mask: np.ndarray) -> TrackMaps:
@@ -49,10 +52,10 @@ def cached_track_maps(mask: np.ndarray) -> TrackMaps:
     times; the cone map takes about a second on the default circuit)."""
     mask = np.ascontiguousarray(mask, dtype=np.bool_)
     key = (mask.shape, hashlib.blake2b(mask.tobytes(), digest_size=16).digest())
-    hit = _CACHE.get(key)
+    hit = _CACHE.pop(key, None)
     if hit is None:
         hit = build_track_maps(mask)
         if len(_CACHE) >= _CACHE_SIZE:
             _CACHE.pop(next(iter(_CACHE)))
-        _CACHE[key] = hit
+    _CACHE[key] = hit  # (re)inserted last: the most recently used
     return hit

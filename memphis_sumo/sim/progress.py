@@ -58,3 +58,23 @@ def progress_batch(cx, cy, s_cum, xs, ys, hints, window, out_s, out_index):  # p
         s, i = progress_kernel(cx, cy, s_cum, xs[n], ys[n], hints[n], window)
         out_s[n] = s
         out_index[n] = i
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def point_ahead(cx, cy, s_cum, s, index, ahead):  # pragma: no cover - numba
+    """The point `ahead` along the closed polyline from arc length `s` on segment `index`
+    (what `progress_kernel` returned): the route point a navigation cue points at."""
+    n_seg = len(cx) - 1
+    length = s_cum[n_seg]
+    target = s + ahead % length
+    i = index
+    for _ in range(n_seg + 1):  # at most once round the loop
+        if s_cum[i + 1] >= target:
+            break
+        i += 1
+        if i == n_seg:
+            i = 0
+            target -= length
+    span = s_cum[i + 1] - s_cum[i]
+    t = min(1.0, max(0.0, (target - s_cum[i]) / span)) if span > 0.0 else 0.0
+    return cx[i] + t * (cx[i + 1] - cx[i]), cy[i] + t * (cy[i + 1] - cy[i])

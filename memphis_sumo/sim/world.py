@@ -35,9 +35,12 @@ class CarParams:
     car_width_m: float
     reward_step: float
     reward_crash: float
+    reward_progress_per_m: float
     progress_window: int | None  # None: auto_window()
     steering: str  # "paper" or "rate" (see TrackEnvConfig)
     steer_levels: int  # "rate" steering: yaw-rate levels each side of straight
+    observe_steer: bool  # a steering-level column after the rays (needs "rate" steering)
+    route_cue_m: tuple[float, ...]  # a route-cue column per distance ahead, after those
 
 
 def ray_angles_rad(num_sensors: int, spacing_deg: float) -> np.ndarray:
@@ -111,6 +114,7 @@ class CarWorld:
         p[batch.P_HALF_WIDTH_PX] = 0.5 * params.car_width_m / self.m_per_px
         p[batch.P_REWARD_STEP] = params.reward_step
         p[batch.P_REWARD_CRASH] = params.reward_crash
+        p[batch.P_REWARD_PROGRESS] = params.reward_progress_per_m * self.m_per_px
         window = params.progress_window
         if window is None:
             window = auto_window(self.cum_s_px, p[batch.P_STEP_PX])
@@ -120,7 +124,12 @@ class CarWorld:
         self.state = np.zeros((num_cars, batch.N_STATE), dtype=np.float64)
         self.istate = np.zeros((num_cars, batch.N_ISTATE), dtype=np.int64)
         self.istate[:, batch.HIT] = -1
-        self.obs = np.zeros((num_cars, params.num_sensors), dtype=np.float32)
+        p[batch.P_OBSERVE_STEER] = float(params.observe_steer)
+        p[batch.P_ROUTE_COUNT] = len(params.route_cue_m)
+        for r, ahead_m in enumerate(params.route_cue_m):
+            p[batch.P_ROUTE_0 + r] = ahead_m / self.m_per_px
+        n_obs = params.num_sensors + int(params.observe_steer) + len(params.route_cue_m)
+        self.obs = np.zeros((num_cars, n_obs), dtype=np.float32)
         self.reward = np.zeros(num_cars, dtype=np.float64)
         self.actions = np.zeros(num_cars, dtype=np.int64)
         self.parallel = bool(parallel) and num_cars >= batch.PARALLEL_MIN_CARS
@@ -195,7 +204,8 @@ class CarWorld:
 
     def distances_px(self) -> np.ndarray:
         """(N, R) last sensor distances in pixels."""
-        return self.obs.astype(np.float64) * self.params.max_range_px
+        rays = self.obs[:, : self.params.num_sensors]
+        return rays.astype(np.float64) * self.params.max_range_px
 
 
 class SpawnPool:
