@@ -7,7 +7,11 @@ import re
 
 import pytest
 
+from memphis_sumo import paths
 from memphis_sumo.cli import main
+from memphis_sumo.commands.demo import lanes_counterpart
+
+LANES = paths.SCENARIOS_DIR / "rush_hour_lanes.toml"
 
 
 @pytest.mark.slow
@@ -25,13 +29,23 @@ def test_tiny_demo_writes_the_report(tmp_path, capsys):
     for heading in ("Network and track", "Training", "Evaluation", "In SUMO traffic"):
         assert heading in report
     images = re.findall(r"!\[[^\]]*\]\(([^)]+)\)", report)
-    assert {"map.png", "learning_curve.png", "trajectory.png", "traffic.gif"} <= set(images)
+    assert {"map.png", "learning_curve.png", "trajectory.png", "traffic.gif",
+            "traffic_rule.gif"} <= set(images)  # fmt: skip
     for name in images:
         data = (out / name).read_bytes()
         assert data[:4] in (b"\x89PNG", b"GIF8"), name
     traffic = json.loads((out / "traffic.json").read_text())
     assert traffic["model"]["episodes"] == 1
     assert traffic["model"]["max_vehicles_running"] > 100
+    # side by side on the same seeds: the rules and SUMO's driver (the anchor) in one table
+    assert traffic["speed_aware"]["scenario_name"] == "rush_hour_lanes"
+    assert (
+        traffic["priority"]["per_episode"][0]["seed"] == traffic["model"]["per_episode"][0]["seed"]
+    )
+    assert traffic["sumo_driver"]["lap_completion_rate"] == 1.0
+    table = [line for line in report.splitlines() if line.startswith("| ")]
+    for row in ("trained model", "priority rule", "speed-aware rule", "SUMO driver (anchor)"):
+        assert any(line.startswith(f"| {row} |") for line in table), row
     assert (out / "run" / "last.pt").is_file()
     assert not list(tmp_path.glob(".demo.tmp-*"))  # written atomically, no leftovers
 
@@ -42,6 +56,11 @@ def test_tiny_demo_writes_the_report(tmp_path, capsys):
         (["--train-minutes", "0"], "--train-minutes 0: expected a finite number > 0"),
         (["--eval-episodes", "0"], "--eval-episodes"),
         (["--traffic-scenario", "nope.toml"], "nope.toml: file not found"),
+        (["--traffic-scenario", str(LANES)], "expected the track's actions and observation"),
+        (
+            ["--rule-scenario", str(paths.SCENARIOS_DIR / "rush_hour.toml")],
+            "--rule-scenario: expected SUMO traffic with action_set = 'steer+speed'",
+        ),
     ],
 )
 def test_demo_bad_input(tmp_path, capsys, argv, expected):
@@ -49,3 +68,11 @@ def test_demo_bad_input(tmp_path, capsys, argv, expected):
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and expected in err
     assert not (tmp_path / "d").exists()
+
+
+def test_the_rule_drives_the_lanes_counterpart_of_the_traffic_scenario(tmp_path):
+    assert lanes_counterpart(paths.SCENARIOS_DIR / "rush_hour.toml") == LANES
+    assert lanes_counterpart(paths.SCENARIOS_DIR / "light_traffic.toml") == (
+        paths.SCENARIOS_DIR / "light_traffic_lanes.toml"
+    )
+    assert lanes_counterpart(tmp_path / "rush_hour.toml") is None  # none beside it

@@ -47,10 +47,18 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="traffic scenario to drive the trained car in (default: scenarios/rush_hour.toml)",
     )
     p.add_argument(
+        "--rule-scenario",
+        type=Path,
+        default=None,
+        help="scenario with speed control and signals where the speed-aware rule drives, in "
+        "the same traffic (default: the traffic scenario's '<name>_lanes.toml' beside it, "
+        "e.g. scenarios/rush_hour_lanes.toml; none if there is no such file)",
+    )
+    p.add_argument(
         "--traffic-episodes",
         type=int,
         default=3,
-        help="episodes in traffic, for the model and the priority rule each (default: 3)",
+        help="episodes in traffic, for the model, each rule and SUMO's driver (default: 3)",
     )
     p.set_defaults(func=run)
 
@@ -69,8 +77,10 @@ def run(args: argparse.Namespace) -> int:
     for name in ("eval_episodes", "traffic_episodes"):
         if getattr(args, name) < 1:
             raise UserError(f"--{name.replace('_', '-')}: expected an integer >= 1")
-    if not load_scenario(args.traffic_scenario).has_traffic:
-        raise UserError(f"{args.traffic_scenario}: --traffic-scenario needs SUMO traffic")
+    check_model_fits(load_scenario(args.traffic_scenario), args.traffic_scenario)
+    rule_scenario = args.rule_scenario or lanes_counterpart(args.traffic_scenario)
+    if rule_scenario is not None:
+        check_rule_fits(load_scenario(rule_scenario), rule_scenario)
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise UserError(f"--out {out}: exists and is not a directory")
@@ -78,6 +88,7 @@ def run(args: argparse.Namespace) -> int:
     config = DemoConfig(
         out=out,
         traffic_scenario=args.traffic_scenario,
+        rule_scenario=rule_scenario,
         train_minutes=args.train_minutes,
         seed=args.seed,
         eval_episodes=args.eval_episodes,
@@ -86,3 +97,39 @@ def run(args: argparse.Namespace) -> int:
     report = run_demo(config)
     print(f"report: {report}  (took {(time.perf_counter() - started) / 60:.1f} min)")
     return 0
+
+
+def lanes_counterpart(traffic_scenario: Path) -> Path | None:
+    """`<name>_lanes.toml` beside the traffic scenario (rush_hour.toml -> rush_hour_lanes.toml),
+    if there is one: the same traffic with the lanes corridor, speed control and signals."""
+    path = Path(traffic_scenario)
+    candidate = path.with_name(f"{path.stem}_lanes{path.suffix}")
+    return candidate if candidate.is_file() and candidate != path else None
+
+
+def check_model_fits(scenario, path: Path) -> None:
+    """The demo's model (trained on the empty track: 3 steering actions, rays only) must be
+    able to drive the traffic scenario."""
+    from memphis_sumo.errors import UserError
+
+    if not scenario.has_traffic:
+        raise UserError(f"{path}: --traffic-scenario needs SUMO traffic")
+    t = scenario.traffic
+    if t.action_set != "steer" or t.speed_actions or t.observe_speed or t.observe_signal:
+        raise UserError(
+            f"{path}: --traffic-scenario: expected the track's actions and observation (the "
+            "demo's model cannot brake or see signals); give a speed-control scenario as "
+            "--rule-scenario"
+        )
+
+
+def check_rule_fits(scenario, path: Path) -> None:
+    """The speed-aware rule needs traffic, speed control and the signal observation."""
+    from memphis_sumo.errors import UserError
+
+    t = scenario.traffic if scenario.has_traffic else None
+    if t is None or not (t.action_set == "steer+speed" and t.observe_speed and t.observe_signal):
+        raise UserError(
+            f"{path}: --rule-scenario: expected SUMO traffic with action_set = 'steer+speed', "
+            "observe_speed = true and observe_signal = true"
+        )

@@ -69,27 +69,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def speed_aware_policy(env):
-    """The speed-aware rule for a traffic env whose observation carries speed and signal: the
-    lane-keeping rule with "rate" steering (the lanes scenarios), else the priority rule with
-    braking."""
-    from memphis_sumo.agents.priority import SpeedAwarePriorityPolicy
-    from memphis_sumo.errors import UserError
+    """The speed-aware rule for `env` (`experiments.traffic_baselines.speed_aware_policy`)."""
+    from memphis_sumo.experiments.traffic_baselines import speed_aware_policy as rule
 
-    t, c = env.traffic, env.config
-    if not (t.action_set == "steer+speed" and t.observe_speed and t.observe_signal):
-        raise UserError(
-            "--policy speed-aware: the scenario's [traffic] needs action_set = 'steer+speed', "
-            "observe_speed = true and observe_signal = true"
-        )
-    ray_range_m = c.max_range_px * env.world.m_per_px
-    if c.steering == "rate":  # the lane-keeping rule (agents/lane_rule.py)
-        from memphis_sumo.agents.lane_rule import LaneKeepingPolicy
-
-        return LaneKeepingPolicy(
-            c.num_sensors, c.sensor_spacing_deg, ray_range_m, t.speed_norm_mps,
-            t.signal_range_m, c.yaw_rate_deg_s, c.steer_levels, c.dt_s,
-        )  # fmt: skip
-    return SpeedAwarePriorityPolicy(c.num_sensors, ray_range_m, t.speed_norm_mps, t.signal_range_m)
+    return rule(env)
 
 
 def load_agent(model: Path | None, policy: str | None, obs_size: int, n_actions: int, env=None):

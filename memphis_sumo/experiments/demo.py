@@ -21,10 +21,12 @@ STAGES = 6
 
 @dataclass(frozen=True)
 class DemoConfig:
-    """What the demo runs: training budget and seed, episodes, the traffic scenario."""
+    """What the demo runs: training budget and seed, episodes, the traffic scenario the model
+    drives and the one (same traffic, speed control and signals) the speed-aware rule drives."""
 
     out: Path
     traffic_scenario: Path
+    rule_scenario: Path | None = None  # where the speed-aware rule drives (speed + signals)
     train_minutes: float = 8.0
     seed: int = 0
     eval_episodes: int = 20
@@ -65,25 +67,29 @@ def run_demo(config: DemoConfig) -> Path:
         evaluation, evaluation_text = _evaluate(config, model, track, tmp)
         timings["evaluate"] = time.perf_counter() - t
 
+        rule_text = (
+            f", the speed-aware rule in {config.rule_scenario.stem}" if config.rule_scenario else ""
+        )
         t = _stage(
             5,
             f"driving the trained model in SUMO traffic: {scenario.name} "
-            f"({config.traffic_episodes} episodes, then the priority rule on the same seeds)",
+            f"({config.traffic_episodes} episodes; then on the same seeds the priority rule"
+            f"{rule_text} and SUMO's own driver)",
         )
-        traffic, baseline = _drive_in_traffic(config, scenario, model, tmp)
+        traffic = _drive_in_traffic(config, scenario, model, tmp)
         timings["traffic"] = time.perf_counter() - t
 
         t = _stage(6, "writing the report")
         for name, data in (
             ("evaluation.json", evaluation),
-            ("traffic.json", {"model": traffic, "priority": baseline}),
+            ("traffic.json", traffic),
             ("training.json", training),
         ):
             atomic_write_bytes(tmp / name, (json.dumps(data, indent=2) + "\n").encode())
         timings["report"] = time.perf_counter() - t
         timings["total"] = time.perf_counter() - started
         _write_markdown(tmp, network, track_info, training, evaluation, evaluation_text,
-                        traffic, baseline, timings)  # fmt: skip
+                        traffic, timings)  # fmt: skip
     return Path(config.out) / "report.md"
 
 
@@ -190,44 +196,73 @@ def _evaluate(config: DemoConfig, model: Path, track: Any, tmp: Path) -> tuple[d
     return evaluation, text
 
 
-def _drive_in_traffic(config: DemoConfig, scenario: Any, model: Path, tmp: Path):
-    """The model in traffic (with a GIF of its first episode), then the priority rule."""
-    from memphis_sumo.agents.checkpoint import load_policy
-    from memphis_sumo.agents.priority import PriorityPolicy
-    from memphis_sumo.experiments.traffic_runs import run_traffic_episodes, summarise_traffic
-    from memphis_sumo.scenario import make_env
+def _same_traffic(a: Any, b: Any) -> bool:
+    """Whether two scenarios run the same SUMO traffic (net, routes, warm-up, step), so one
+    set of SUMO-driver laps anchors both."""
+    return (a.network, a.traffic.warmup_s, a.env.dt_s) == (
+        b.network,
+        b.traffic.warmup_s,
+        b.env.dt_s,
+    )
 
+
+def _drive_in_traffic(config: DemoConfig, scenario: Any, model: Path, tmp: Path):
+    """The model in traffic (with a GIF of its first episode), the priority rule on the same
+    seeds, SUMO's driver, and the speed-aware rule on `config.rule_scenario` (a GIF too)."""
+    from memphis_sumo.agents.checkpoint import load_policy
+    from memphis_sumo.experiments.traffic_baselines import (
+        rule_policy,
+        run_rule_baselines,
+        sumo_driver_laps,
+    )
+    from memphis_sumo.experiments.traffic_runs import run_traffic_episodes, summarise_traffic
+    from memphis_sumo.scenario import load_scenario, make_env
+
+    n, seed = config.traffic_episodes, TRAFFIC_SEED
     env = make_env(scenario, render_mode="rgb_array", render_view="follow")
     try:
         runs, rate = run_traffic_episodes(
-            load_policy(model), env, config.traffic_episodes, TRAFFIC_SEED,
-            video=tmp / "traffic.gif",
-        )  # fmt: skip
+            load_policy(model), env, n, seed, video=tmp / "traffic.gif"
+        )
+        base_runs, _ = run_traffic_episodes(rule_policy("priority", env), env, n, seed)
+        driver = sumo_driver_laps(env, n, seed)
         backend = env.backend.name
     finally:
         env.close()
-    traffic = summarise_traffic(
-        runs, scenario=str(config.traffic_scenario), scenario_name=scenario.name,
-        policy=str(model.name), backend=backend, env_steps_per_s=rate,
-    )  # fmt: skip
-    env = make_env(scenario)
-    try:
-        rule = PriorityPolicy(int(env.observation_space.shape[0]))
-        base_runs, _ = run_traffic_episodes(rule, env, config.traffic_episodes, TRAFFIC_SEED)
-    finally:
-        env.close()
-    baseline = summarise_traffic(base_runs, policy="priority", backend=backend)
-    print(
-        f"      model: mean progress {traffic['mean_progress']:.3f}, collisions "
-        f"{traffic['collisions_road']} road / {traffic['collisions_vehicle']} vehicle, max "
-        f"{traffic['max_vehicles_running']} SUMO vehicles running; priority rule: mean "
-        f"progress {baseline['mean_progress']:.3f}"
+    meta = {"scenario": str(config.traffic_scenario), "scenario_name": scenario.name,
+            "backend": backend, "seed": seed}  # fmt: skip
+    out = {
+        "model": summarise_traffic(
+            runs, driver, policy=str(model.name), env_steps_per_s=rate, **meta
+        ),
+        "priority": summarise_traffic(base_runs, driver, policy="priority", **meta),
+    }
+    if config.rule_scenario is not None:
+        rules, _ = run_rule_baselines(
+            config.rule_scenario, n, seed, rules=("speed-aware",),
+            driver=driver if _same_traffic(scenario, load_scenario(config.rule_scenario)) else None,
+            videos={"speed-aware": tmp / "traffic_rule.gif"},
+        )  # fmt: skip
+        out["speed_aware"] = rules["speed-aware"]
+    out["sumo_driver"] = out["model"]["sumo_driver"]
+    m = out["model"]
+    line = (
+        f"      model: mean progress {m['mean_progress']:.3f}, collisions "
+        f"{m['collisions_road']} road / {m['collisions_vehicle']} vehicle, max "
+        f"{m['max_vehicles_running']} SUMO vehicles running; priority rule: mean "
+        f"progress {out['priority']['mean_progress']:.3f}"
     )
-    return traffic, baseline
+    if "speed_aware" in out:
+        line += f"; speed-aware rule: laps {out['speed_aware']['lap_completion_rate']:.0%}"
+    d = out["sumo_driver"]
+    print(
+        f"{line}; SUMO driver: laps {d['lap_completion_rate']:.0%}, {d['mean_speed_mps']:.1f} m/s"
+    )
+    return out
 
 
 def _write_markdown(tmp: Path, network, track_info, training, evaluation, evaluation_text,
-                    traffic, baseline, timings) -> None:  # fmt: skip
+                    traffic, timings) -> None:  # fmt: skip
     from memphis_sumo.report.demo_report import demo_markdown
 
     files = {
@@ -235,6 +270,7 @@ def _write_markdown(tmp: Path, network, track_info, training, evaluation, evalua
         "curve": "learning_curve.png",
         "trajectory": "trajectory.png",
         "gif": "traffic.gif",
+        "rule_gif": "traffic_rule.gif" if (tmp / "traffic_rule.gif").is_file() else "",
     }
     text = demo_markdown(
         network=network,
@@ -243,7 +279,6 @@ def _write_markdown(tmp: Path, network, track_info, training, evaluation, evalua
         evaluation=evaluation,
         evaluation_text=evaluation_text,
         traffic=traffic,
-        traffic_baseline=baseline,
         files=files,
         timings_s=timings,
     )

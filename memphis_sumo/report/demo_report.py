@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from memphis_sumo.report.traffic_report import traffic_markdown
+from memphis_sumo.report.traffic_report import comparison_markdown, traffic_markdown
 
 APPROXIMATE_NOTE = (
     "The map is **approximate**: the embedded University of Memphis extract is a hand-digitised "
@@ -24,22 +24,6 @@ def _eval_markdown(summary: dict[str, Any]) -> str:
     return "\n".join(["| measure | value |", "|---|---|", *(f"| {a} | {b} |" for a, b in rows)])
 
 
-def _traffic_comparison(rows: list[tuple[str, dict[str, Any]]]) -> str:
-    lines = [
-        "| policy | episodes | mean reward | mean progress | laps | road crashes "
-        "| vehicle crashes | vehicles near | max running |",
-        "|---|---|---|---|---|---|---|---|---|",
-    ]
-    for name, s in rows:
-        lines.append(
-            f"| {name} | {s['episodes']} | {s['mean_reward']:.1f} | {s['mean_progress']:.3f} | "
-            f"{s['lap_completion_rate']:.0%} | {s['collisions_road']} | "
-            f"{s['collisions_vehicle']} | {s['mean_vehicles_nearby']:.2f} | "
-            f"{s['max_vehicles_running']} |"
-        )
-    return "\n".join(lines)
-
-
 def demo_markdown(
     *,
     network: dict[str, Any],
@@ -47,12 +31,13 @@ def demo_markdown(
     training: dict[str, Any],
     evaluation: dict[str, Any],
     evaluation_text: str,
-    traffic: dict[str, Any],
-    traffic_baseline: dict[str, Any] | None,
+    traffic: dict[str, dict[str, Any]],
     files: dict[str, str],
     timings_s: dict[str, float],
 ) -> str:
-    """The report page; `files` maps roles (map, curve, trajectory, gif) to file names."""
+    """The report page; `traffic` holds the summaries by role (model, priority, speed_aware
+    when run, sumo_driver); `files` maps roles (map, curve, trajectory, gif, rule_gif) to file
+    names."""
     out = ["# memphis-sumo demo report", ""]
     out += [
         "One run of the whole pipeline on the embedded map: build the SUMO network, rasterise "
@@ -96,35 +81,62 @@ def demo_markdown(
     ]
     if files.get("trajectory"):
         out += [f"![trajectory of one evaluation episode]({files['trajectory']})", ""]
-    out += [
-        f"## 4. In SUMO traffic: scenario `{traffic['scenario_name']}`",
+    out += _traffic_section(traffic, files)
+    out += ["## Timings", "", "| stage | seconds |", "|---|---|"]
+    out += [f"| {k} | {v:.1f} |" for k, v in timings_s.items()]
+    out += ["", "Files: " + ", ".join(f"`{v}`" for v in files.values() if v), ""]
+    return "\n".join(out)
+
+
+def _traffic_section(traffic: dict[str, dict[str, Any]], files: dict[str, str]) -> list[str]:
+    """Section 4: the model, the rules and SUMO's driver side by side, then the model's
+    details and the GIFs."""
+    model = traffic["model"]
+    out = [
+        f"## 4. In SUMO traffic: scenario `{model['scenario_name']}`",
         "",
-        f"The trained model, unchanged, driven amid SUMO traffic ({traffic['backend']}); "
+        f"The trained model, unchanged, driven amid SUMO traffic ({model['backend']}); "
         "SUMO vehicles near the car are obstacles its sensors see, and its pose is pushed "
-        "into SUMO each step so SUMO drivers react to it. It still drives at constant speed "
-        "(the paper's car cannot brake).",
-        "",
-        traffic_markdown(traffic),
+        "into SUMO each step so SUMO drivers react to it. It was trained on the empty track "
+        "and still drives at constant speed (the paper's car cannot brake): no learned "
+        "policy drives in traffic yet.",
         "",
     ]
-    if traffic["collisions_vehicle"]:
+    rows = [("trained model", model), ("priority rule", traffic["priority"])]
+    rule = traffic.get("speed_aware")
+    if rule is not None:
+        rows.append(("speed-aware rule", rule))
         out += [
-            f"{traffic['collisions_vehicle_oncoming']} of the {traffic['collisions_vehicle']} "
+            f"The speed-aware rule (brakes for a vehicle or a red light ahead, keeps its lane) "
+            f"drives `{rule['scenario_name']}`: the same traffic with the lane-correct corridor, "
+            "the ego on its SUMO route, speed control and signals. The model's three steering "
+            "actions and rays-only observation do not fit that scenario, so the model is not "
+            "run there.",
+            "",
+        ]
+    out += [
+        "On the same seeds, against SUMO's own driver model on the circuit's route in the "
+        "same traffic (the anchor; lap time and speed ratios are against it):",
+        "",
+        comparison_markdown(rows, traffic.get("sumo_driver")),
+        "",
+        "<details><summary>the model's traffic figures</summary>",
+        "",
+        traffic_markdown(model),
+        "",
+        "</details>",
+        "",
+    ]
+    if model["collisions_vehicle"]:
+        out += [
+            f"{model['collisions_vehicle_oncoming']} of the model's {model['collisions_vehicle']} "
             "collisions with SUMO vehicles were with oncoming traffic (the vehicle hit was "
             "heading more than 90 degrees away). The circuit's drivable mask spans both "
             "directions of each street (the paper's corridor track), so a car trained to keep "
             "clear of the road edges drives near the middle of the road.",
             "",
         ]
-    if traffic_baseline is not None:
-        out += [
-            "Against the rule-based priority policy on the same episodes (same seeds):",
-            "",
-            _traffic_comparison([("trained model", traffic), ("priority rule", traffic_baseline)]),
-            "",
-        ]
     out += [f"![the trained car in traffic]({files['gif']})", ""]
-    out += ["## Timings", "", "| stage | seconds |", "|---|---|"]
-    out += [f"| {k} | {v:.1f} |" for k, v in timings_s.items()]
-    out += ["", "Files: " + ", ".join(f"`{v}`" for v in files.values() if v), ""]
-    return "\n".join(out)
+    if files.get("rule_gif"):
+        out += [f"![the speed-aware rule in traffic]({files['rule_gif']})", ""]
+    return out

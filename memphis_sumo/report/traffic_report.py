@@ -83,3 +83,41 @@ def traffic_markdown(summary: dict[str, Any]) -> str:
         )),
     ]  # fmt: skip
     return "\n".join(["| measure | value |", "|---|---|", *(f"| {a} | {b} |" for a, b in rows)])
+
+
+def _ratio(value: float | None, anchor: float | None) -> str:
+    return "-" if not value or not anchor else f"{value / anchor:.2f}"
+
+
+def comparison_markdown(
+    rows: list[tuple[str, dict[str, Any]]], driver: dict[str, Any] | None
+) -> str:
+    """Policies side by side with SUMO's driver (a summary's `sumo_driver`) as the last row:
+    laps, collisions per km, red-light violations, mean speed, lap time, and speed and lap
+    time against the driver's. `rows` are (label, summary)."""
+    anchor_lap = driver["mean_lap_time_s"] if driver else None
+    anchor_speed = driver["mean_speed_mps"] if driver else None
+    lines = [
+        "| policy | scenario | episodes | laps | vehicle collisions / km | road collisions / km "
+        "| red-light violations | mean speed (m/s) | speed vs SUMO driver | lap time (s) "
+        "| lap time vs SUMO driver | min TTC (s) |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for label, s in rows:
+        lines.append(
+            f"| {label} | {s.get('scenario_name', '-')} | {s['episodes']} | "
+            f"{s['lap_completion_rate']:.0%} | {_num(s['collisions_vehicle_per_km'], '.2f')} | "
+            f"{_num(s['collisions_road_per_km'], '.2f')} | {s['red_light_violations']} | "
+            f"{s['mean_speed_mps']:.1f} | {_ratio(s['mean_speed_mps'], anchor_speed)} | "
+            f"{_num(s['mean_lap_time_s'], '.1f')} | {_ratio(s['mean_lap_time_s'], anchor_lap)} | "
+            f"{_num(s['min_ttc_s'], '.1f')} |"
+        )
+    if driver:
+        km = sum(lap["distance_m"] for lap in driver["per_lap"]) / 1000.0
+        per_km = driver["collisions"] / km if km > 0 else None
+        lines.append(
+            f"| SUMO driver (anchor) | same traffic | {driver['laps']} | "
+            f"{driver['lap_completion_rate']:.0%} | {_num(per_km, '.2f')} | - | - | "
+            f"{driver['mean_speed_mps']:.1f} | 1.00 | {_num(anchor_lap, '.1f')} | 1.00 | - |"
+        )
+    return "\n".join(lines)

@@ -1,0 +1,96 @@
+"""The rule baselines in traffic next to the anchor: the speed-aware rule, the paper's priority
+rule and SUMO's own driver on the same scenario and seeds, one summary each. The demo's traffic
+stage and `scripts/traffic_baselines.py` (docs/results/traffic/) use it.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from memphis_sumo.errors import UserError
+
+RULES = ("speed-aware", "priority")
+
+
+def speed_aware_policy(env: Any) -> Any:
+    """The speed-aware rule for a traffic env whose observation carries speed and signal: the
+    lane-keeping rule with "rate" steering (the lanes scenarios), else the priority rule with
+    braking."""
+    from memphis_sumo.agents.priority import SpeedAwarePriorityPolicy
+
+    t, c = env.traffic, env.config
+    if not (t.action_set == "steer+speed" and t.observe_speed and t.observe_signal):
+        raise UserError(
+            "--policy speed-aware: the scenario's [traffic] needs action_set = 'steer+speed', "
+            "observe_speed = true and observe_signal = true"
+        )
+    ray_range_m = c.max_range_px * env.world.m_per_px
+    if c.steering == "rate":  # the lane-keeping rule (agents/lane_rule.py)
+        from memphis_sumo.agents.lane_rule import LaneKeepingPolicy
+
+        return LaneKeepingPolicy(
+            c.num_sensors, c.sensor_spacing_deg, ray_range_m, t.speed_norm_mps,
+            t.signal_range_m, c.yaw_rate_deg_s, c.steer_levels, c.dt_s,
+        )  # fmt: skip
+    return SpeedAwarePriorityPolicy(c.num_sensors, ray_range_m, t.speed_norm_mps, t.signal_range_m)
+
+
+def rule_policy(name: str, env: Any) -> Any:
+    """A rule by name for `env`: 'speed-aware' or 'priority' (steering only, at the kept
+    speed: actions 0..2 exist in every action set)."""
+    from memphis_sumo.agents.priority import PriorityPolicy
+
+    if name == "speed-aware":
+        return speed_aware_policy(env)
+    if name == "priority":
+        return PriorityPolicy(env.config.num_sensors)
+    raise UserError(f"policy: expected one of {', '.join(RULES)}, got {name!r}")
+
+
+def sumo_driver_laps(env: Any, episodes: int, seed: int) -> list[Any]:
+    """One lap of SUMO's driver per episode seed (`seed + k`) in `env`'s traffic."""
+    from memphis_sumo.experiments.sumo_driver import run_sumo_driver
+
+    return [run_sumo_driver(env.unwrapped, seed + k) for k in range(episodes)]
+
+
+def run_rule_baselines(
+    scenario_path: Path,
+    episodes: int,
+    seed: int,
+    *,
+    rules: tuple[str, ...] = RULES,
+    driver: list[Any] | None = None,
+    videos: dict[str, Path] | None = None,
+    progress_bar: bool = True,
+) -> tuple[dict[str, dict[str, Any]], list[Any]]:
+    """Each rule's summary (with the SUMO driver's laps as the anchor) on `scenario_path`,
+    episodes reset with `seed + k`; `driver` reuses laps already driven in the same traffic
+    (same net, routes, warm-up and seeds), else they are driven here. `videos` maps a rule to
+    a GIF of its first episode. Returns the summaries by rule and the driver's laps."""
+    from memphis_sumo.experiments.traffic_runs import run_traffic_episodes, summarise_traffic
+    from memphis_sumo.scenario import load_scenario, make_env
+
+    scenario = load_scenario(scenario_path)
+    if not scenario.has_traffic:
+        raise UserError(f"{scenario_path}: the scenario has no SUMO traffic")
+    videos = videos or {}
+    summaries: dict[str, dict[str, Any]] = {}
+    env = make_env(scenario, render_mode="rgb_array" if videos else None, render_view="follow")
+    try:
+        backend = env.traffic.backend
+        if driver is None:
+            driver = sumo_driver_laps(env, episodes, seed)
+        for name in rules:
+            runs, rate = run_traffic_episodes(
+                rule_policy(name, env), env, episodes, seed, video=videos.get(name),
+                progress_bar=progress_bar,
+            )  # fmt: skip
+            summaries[name] = summarise_traffic(
+                runs, driver, scenario=str(scenario_path), scenario_name=scenario.name,
+                policy=name, backend=backend, seed=seed, env_steps_per_s=rate,
+            )  # fmt: skip
+    finally:
+        env.close()
+    return summaries, driver
