@@ -125,6 +125,65 @@ def test_our_collision_matches_sumos_on_a_staged_crash(scenario):
         env.close()
 
 
+def _ttc_from_context(env, pose, context):
+    """Time to collision recomputed from SUMO's context and the ego's pose before the step:
+    gap along the heading to the nearest vehicle in the ego's path / closing speed."""
+    from memphis_sumo.sumo.backend import VAR_ANGLE, VAR_LENGTH, VAR_POSITION, VAR_SPEED, VAR_WIDTH
+
+    x_px, y_px, h = pose
+    cx = env.world.x_min_m + x_px * env.world.m_per_px
+    cy = env.world.y_max_m - y_px * env.world.m_per_px
+    half_l, half_w = env.config.car_length_m / 2, env.config.car_width_m / 2
+    best = math.inf
+    for vid, o in context.items():
+        if vid == EGO_ID:
+            continue
+        ho = math.radians(90.0 - o[VAR_ANGLE])
+        hl = o[VAR_LENGTH] / 2
+        dx = o[VAR_POSITION][0] - hl * math.cos(ho) - cx
+        dy = o[VAR_POSITION][1] - hl * math.sin(ho) - cy
+        ahead = dx * math.cos(h) + dy * math.sin(h)
+        if ahead <= 0.0 or abs(dy * math.cos(h) - dx * math.sin(h)) > half_w + o[VAR_WIDTH] / 2:
+            continue
+        closing = env.speed_mps - o[VAR_SPEED] * math.cos(ho - h)
+        if closing > 1e-6:
+            best = min(best, max(ahead - half_l - hl, 0.0) / closing)
+    return best
+
+
+def test_time_to_collision_on_a_staged_approach(scenario):
+    """Accelerating at the vehicle ahead on the ego's lane: info['ttc_s'] equals the time to
+    collision recomputed from SUMO's context each step, and it falls as the gap closes."""
+    env = _env(scenario)
+    try:
+        env.reset(seed=2)
+        api = env.backend._api
+        circuit = env.track.circuit
+        for vid in api.vehicle.getIDList():  # a vehicle on the circuit: spawn 30 m behind it
+            if vid != EGO_ID and api.vehicle.getRoadID(vid) in set(circuit.edges):
+                x, y = api.vehicle.getPosition(vid)
+                s_m = float(circuit.project(x, y)[0])
+                _, info = env.reset(options={"pose_m": circuit.pose_at(s_m - 30.0)})
+                leader = api.vehicle.getLeader(EGO_ID, 60.0)
+                if leader and leader[0] == vid and info["collision_type"] is None:
+                    break
+        else:
+            pytest.skip("no vehicle on the circuit to stage the approach with")
+        ttcs = []
+        for _ in range(100):
+            pose = tuple(float(v) for v in env.world.state[0, :3])  # x, y, heading
+            *_, terminated, truncated, info = env.step(STRAIGHT + 3 * 1)
+            expected = _ttc_from_context(env, pose, env.backend.context(EGO_ID))
+            assert info["ttc_s"] == pytest.approx(expected, rel=1e-12, abs=1e-12)
+            ttcs.append(info["ttc_s"])
+            if terminated or truncated:
+                break
+        finite = [t for t in ttcs if math.isfinite(t)]
+        assert len(finite) >= 5 and min(finite) < 2.0 < max(finite)
+    finally:
+        env.close()
+
+
 def test_sumo_driver_laps_the_route_without_collisions(scenario):
     from memphis_sumo.experiments.sumo_driver import run_sumo_driver
 

@@ -429,8 +429,8 @@ class MemphisTrafficEnv(MemphisTrackEnv):
         p[batch.P_YAW_STEP_RAD] = self._yaw_step_rad * min(1.0, v / FULL_TURN_SPEED_MPS)
 
     def _read_ego_state(self, context: dict[str, dict[int, Any]]) -> None:
-        """The routed ego's next signal (a red one passed this step is a violation), its
-        lane's speed limit and the time to collision with the vehicle ahead."""
+        """The routed ego's next signal (a red one passed this step is a violation) and its
+        lane's speed limit."""
         signals, allowed, route_index = self.backend.ego_state(EGO_ID)
         if allowed is not None and allowed > 0:
             self._speed_limit_mps = float(allowed)
@@ -448,34 +448,6 @@ class MemphisTrafficEnv(MemphisTrackEnv):
                 self._violation = True
                 self.red_light_violations += 1
         self._signal = first
-        self._ttc_s = self._time_to_collision(context)
-
-    def _time_to_collision(self, context: dict[str, dict[int, Any]]) -> float:
-        """Seconds until the ego reaches the nearest vehicle ahead in its path at today's
-        speeds (inf when nothing closes in): gap along the heading / closing speed."""
-        s = self.world.state[0]
-        h = float(s[batch.H])
-        ch, sh = math.cos(h), math.sin(h)
-        cx = self._x_min_m + float(s[batch.X]) * self._m_per_px
-        cy = self._y_max_m - float(s[batch.Y]) * self._m_per_px
-        half_l, half_w = 0.5 * self.config.car_length_m, 0.5 * self.config.car_width_m
-        v = self.speed_mps
-        best = math.inf
-        for vid, o in context.items():
-            if vid == EGO_ID:
-                continue
-            fx, fy = o[VAR_POSITION]
-            ho = math.radians(90.0 - o[VAR_ANGLE])
-            hl = 0.5 * o[VAR_LENGTH]
-            dx = fx - hl * math.cos(ho) - cx
-            dy = fy - hl * math.sin(ho) - cy
-            ahead = dx * ch + dy * sh
-            if ahead <= 0.0 or abs(dy * ch - dx * sh) > half_w + 0.5 * o[VAR_WIDTH]:
-                continue
-            closing = v - o.get(VAR_SPEED, 0.0) * math.cos(ho - h)
-            if closing > 1e-6:
-                best = min(best, max(ahead - half_l - hl, 0.0) / closing)
-        return best
 
     def _observe(self) -> np.ndarray:
         obs = self.world.obs[0]
@@ -513,7 +485,10 @@ class MemphisTrafficEnv(MemphisTrackEnv):
         return reward
 
     def _read_traffic(self, context: dict[str, dict[int, Any]]) -> None:
-        """SUMO vehicles (front-bumper position, angle, size) -> (K, 5) pixel rectangles.
+        """SUMO vehicles (front-bumper position, angle, size) -> (K, 5) pixel rectangles, and
+        for the routed ego (its context carries their speeds) the time to collision in the same
+        walk: seconds until it reaches the nearest vehicle ahead in its path at today's speeds
+        (inf when nothing closes in), gap along the heading / closing speed.
 
         A plain loop: K is a handful of vehicles, where numpy's per-call overhead would cost
         more than the arithmetic.
@@ -522,22 +497,46 @@ class MemphisTrafficEnv(MemphisTrackEnv):
         inv = 1.0 / self._m_per_px
         ids: list[str] = []
         rows: list[tuple[float, float, float, float, float]] = []
-        for vid, v in context.items():
+        ttc = self._route_mode
+        if ttc:  # the ego before this step's kernel move: centre (m), heading, size, speed
+            s = self.world.state[0]
+            eh = float(s[batch.H])
+            ch, sh = math.cos(eh), math.sin(eh)
+            cx = x0 + float(s[batch.X]) * self._m_per_px
+            cy = y0 - float(s[batch.Y]) * self._m_per_px
+            half_l, half_w = 0.5 * self.config.car_length_m, 0.5 * self.config.car_width_m
+            v = self.speed_mps
+        best = math.inf
+        for vid, o in context.items():
             if vid == EGO_ID:
                 continue
-            fx, fy = v[VAR_POSITION]
-            h = math.radians(90.0 - v[VAR_ANGLE])
-            half = 0.5 * v[VAR_LENGTH]
+            fx, fy = o[VAR_POSITION]
+            h = math.radians(90.0 - o[VAR_ANGLE])
+            cos_h, sin_h = math.cos(h), math.sin(h)
+            half = 0.5 * o[VAR_LENGTH]
+            half_width = 0.5 * o[VAR_WIDTH]
             ids.append(vid)
             rows.append((
-                (fx - half * math.cos(h) - x0) * inv,
-                (y0 - fy + half * math.sin(h)) * inv,
+                (fx - half * cos_h - x0) * inv,
+                (y0 - fy + half * sin_h) * inv,
                 h,
                 half * inv,
-                0.5 * v[VAR_WIDTH] * inv,
+                half_width * inv,
             ))  # fmt: skip
+            if ttc:
+                dx = fx - half * cos_h - cx
+                dy = fy - half * sin_h - cy
+                ahead = dx * ch + dy * sh
+                if ahead <= 0.0 or abs(dy * ch - dx * sh) > half_w + half_width:
+                    continue
+                closing = v - o.get(VAR_SPEED, 0.0) * math.cos(h - eh)
+                if closing > 1e-6:
+                    gap = ahead - half_l - half
+                    best = min(best, (gap if gap > 0.0 else 0.0) / closing)
         self._obstacle_ids = ids
         self._obstacles_px = np.array(rows, dtype=np.float64) if rows else EMPTY_OBSTACLES
+        if ttc:
+            self._ttc_s = best
 
     def _terminated(self) -> bool:
         if self._sumo_error is not None:
