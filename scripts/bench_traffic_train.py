@@ -10,8 +10,13 @@ A step counts the transitions it returns, not the reset steps of next-step autor
 in-process env (a SyncVectorEnv of one: what `--num-envs 1` trains on) is timed in the same
 rounds as a reference. Medians over rounds; the load average is printed (the machine may be shared).
 
+`--learner` puts a DQN learner (tuned profile) between the steps, as training does:
+it acts, stores and learns every step, and the 2-worker env is also timed with the learner
+learning while the workers step (`step_async`, learn, `step_wait`: what the training loop
+could do; today it learns between steps, the workers idle).
+
     python scripts/bench_traffic_train.py [--scenario scenarios/light_traffic_lanes.toml]
-        [--rounds 5] [--seconds 10] [--policy random|priority]
+        [--rounds 5] [--seconds 10] [--policy random|priority] [--learner]
 """
 
 from __future__ import annotations
@@ -41,6 +46,32 @@ def time_vector(vec, seconds: float, rng: np.random.Generator, policy) -> float:
     return steps / (time.perf_counter() - t0)
 
 
+def time_learning(vec, seconds: float, learner, overlap: bool = False) -> float:
+    """Transitions/s with `learner` acting, storing and learning every step (epsilon 1, as
+    early in training); `overlap`: it learns while the workers step."""
+    obs, _ = vec.reset()
+    resetting = np.zeros(vec.num_envs, dtype=bool)
+    steps = 0
+    t0 = time.perf_counter()
+    while time.perf_counter() - t0 < seconds:
+        actions = learner.act(obs, 1.0)
+        if overlap:
+            vec.step_async(actions)
+            learner.learn(int((~resetting).sum()))
+            next_obs, rewards, terminated, truncated, _ = vec.step_wait()
+        else:
+            next_obs, rewards, terminated, truncated, _ = vec.step(actions)
+        valid = ~resetting
+        learner.store(obs[valid], actions[valid], rewards[valid], next_obs[valid],
+                      terminated[valid], truncated[valid])  # fmt: skip
+        if not overlap:
+            learner.learn(int(valid.sum()))
+        steps += int(valid.sum())
+        resetting = terminated | truncated
+        obs = next_obs
+    return steps / (time.perf_counter() - t0)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument(
@@ -49,6 +80,7 @@ def main() -> None:
     parser.add_argument("--rounds", type=int, default=5)
     parser.add_argument("--seconds", type=float, default=10.0, help="per run (10)")
     parser.add_argument("--policy", choices=("random", "priority"), default="random")
+    parser.add_argument("--learner", action="store_true", help="a DQN learner between steps")
     args = parser.parse_args()
 
     from memphis_sumo.agents.priority import priority_actions
@@ -58,6 +90,7 @@ def main() -> None:
     probe = make_env(scenario, random_spawn=True)
     n_actions = int(probe.action_space.n)
     n_sensors = probe.config.num_sensors
+    obs_size = int(probe.observation_space.shape[0])
     probe.close()
 
     def policy(obs, rng):
@@ -70,6 +103,23 @@ def main() -> None:
         "1 worker": make_traffic_vector_env(scenario, 1, seed=0, random_spawn=True),
         "2 workers": make_traffic_vector_env(scenario, 2, seed=0, random_spawn=True),
     }
+    timers = {k: (lambda vec, rng: time_vector(vec, args.seconds, rng, policy)) for k in vecs}
+    if args.learner:
+        import torch
+
+        from memphis_sumo.agents.algorithms import make_config
+        from memphis_sumo.agents.learner import Learner
+
+        torch.set_num_threads(1)
+        learner = Learner(
+            make_config("dqn", "tuned", learning_starts=0),
+            obs_size, n_actions, seed=0,
+        )  # fmt: skip
+        timers = {k: (lambda vec, rng: time_learning(vec, args.seconds, learner)) for k in vecs}
+        vecs["2 workers, overlapped"] = vecs["2 workers"]
+        timers["2 workers, overlapped"] = lambda vec, rng: time_learning(
+            vec, args.seconds, learner, overlap=True
+        )
     rates: dict[str, list[float]] = {k: [] for k in vecs}
     print(f"scenario {scenario.name}, {args.policy} actions, {os.cpu_count()} CPUs")
     print(f"load average before: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
@@ -80,10 +130,10 @@ def main() -> None:
         for r in range(args.rounds):
             rng = np.random.default_rng(r)
             for key in keys if r % 2 == 0 else keys[::-1]:  # alternating order
-                rates[key].append(time_vector(vecs[key], args.seconds, rng, policy))
+                rates[key].append(timers[key](vecs[key], rng))
             print(f"round {r + 1}: " + ", ".join(f"{k} {v[-1]:.0f}" for k, v in rates.items()))
     finally:
-        for vec in vecs.values():
+        for vec in set(vecs.values()):
             vec.close()
     med = {k: statistics.median(v) for k, v in rates.items()}
     print(f"load average after: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
@@ -91,6 +141,8 @@ def main() -> None:
         print(f"{k:>10} env steps/s : {v:.0f}  (median of {args.rounds})")
     print(f"2 workers / 1 worker    : {med['2 workers'] / med['1 worker']:.2f}x")
     print(f"2 workers / in-process  : {med['2 workers'] / med['in-process']:.2f}x")
+    if args.learner:
+        print(f"overlapped / 2 workers  : {med['2 workers, overlapped'] / med['2 workers']:.2f}x")
 
 
 if __name__ == "__main__":

@@ -93,3 +93,39 @@ def test_training_goes_on_when_a_worker_is_killed(tmp_path, scenario, monkeypatc
     assert len(made) == 1 and made[0].restarts == 1
     rows = (out / "episodes.csv").read_text().strip().splitlines()
     assert len(rows) == 1 + 10
+
+
+def test_a_worker_steps_exactly_as_the_env_in_process():
+    """One worker against the same env in this process (gymnasium's SyncVectorEnv, next-step
+    autoreset), same seeds and random actions through many short episodes: the worker's unasked
+    resets and the batched infos change nothing, nor does a reset called right after an
+    episode ended (its queued reset is superseded)."""
+    import gymnasium as gym
+
+    lanes = load_scenario(paths.SCENARIOS_DIR / "light_traffic_lanes.toml")
+    lanes = dataclasses.replace(lanes, traffic=dataclasses.replace(lanes.traffic, warmup_s=30.0))
+    worker = make_traffic_vector_env(lanes, 1, seed=5, random_spawn=True)
+    local = gym.vector.SyncVectorEnv([lambda: factories.make_env(lanes, seed=5, random_spawn=True)])
+    rng = np.random.default_rng(0)
+    try:
+        for seed in (3, 7):
+            a, _ = worker.reset(seed=seed)
+            b, _ = local.reset(seed=seed)
+            assert np.array_equal(a, b)
+            episodes = 0
+            for _ in range(120):
+                actions = rng.integers(0, 9, size=1)
+                got, want = worker.step(actions), local.step(actions)
+                for x, y in zip(got[:4], want[:4], strict=True):
+                    assert np.array_equal(x, y)
+                assert got[4].keys() == want[4].keys()
+                for key, value in want[4].items():
+                    assert np.array_equal(got[4][key], value), key
+                    assert got[4][key].dtype == value.dtype, key
+                episodes += int(got[2][0] or got[3][0])
+                if seed == 3 and episodes == 3:
+                    break  # the reset below comes right after an episode ended
+            assert episodes >= 3
+    finally:
+        worker.close()
+        local.close()

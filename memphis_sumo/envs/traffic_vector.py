@@ -8,6 +8,11 @@ broke, or its process exited) is started again: its episode ends (truncated, wit
 transition bootstraps from where it was) and the fresh worker's reset observation is what the
 next step returns for it, as gymnasium's next-step autoreset does. Errors raised inside an env
 are not deaths: they are re-raised here, as AsyncVectorEnv does.
+
+Per step, one message each way per worker: a worker whose episode ends resets its env at once,
+unasked, and queues the reset's answer behind the step's, so the next-step autoreset costs no
+round trip and the reset runs while the parent batches, acts and learns (`step_async` /
+`step_wait` let it learn while the workers step, too).
 """
 
 from __future__ import annotations
@@ -32,7 +37,8 @@ class WorkerError(RuntimeError):
 
 
 def _worker(remote: Any, env_fn: Callable[[], gym.Env]) -> None:
-    """The worker's loop: build the env, then answer (command, data) messages."""
+    """The worker's loop: build the env, then answer (command, data) messages; a step that ends
+    the episode is followed by the reset's answer, unasked (next-step autoreset)."""
     env = None
     try:
         env = env_fn()
@@ -40,7 +46,10 @@ def _worker(remote: Any, env_fn: Callable[[], gym.Env]) -> None:
             cmd, data = remote.recv()
             try:
                 if cmd == "step":
-                    remote.send(("ok", env.step(data)))
+                    result = env.step(data)
+                    remote.send(("ok", result))
+                    if result[2] or result[3]:
+                        remote.send(("ok", env.reset()))
                 elif cmd == "reset":
                     remote.send(("ok", env.reset(**data)))
                 elif cmd == "spaces":
@@ -78,6 +87,10 @@ class RestartingVectorEnv(gym.vector.VectorEnv):
         self._autoreset = np.zeros(self.num_envs, dtype=bool)
         self._pending: list[tuple[np.ndarray, dict[str, Any]] | None] = [None] * self.num_envs
         self._last_obs: list[np.ndarray | None] = [None] * self.num_envs
+        self._queued = np.zeros(self.num_envs, dtype=bool)  # an unasked reset answer is due
+        self._sent = np.zeros(self.num_envs, dtype=bool)
+        self._restarted = np.zeros(self.num_envs, dtype=bool)
+        self._results: list[Any] = [None] * self.num_envs
         self.restarts = 0
         self.closed = False
 
@@ -106,6 +119,7 @@ class RestartingVectorEnv(gym.vector.VectorEnv):
             i, old.pid, old.exitcode,
         )  # fmt: skip
         self._start(i)
+        self._queued[i] = False
         return self._call(i, "reset", {})
 
     def _send(self, i: int, cmd: str, data: Any) -> bool:
@@ -145,6 +159,15 @@ class RestartingVectorEnv(gym.vector.VectorEnv):
         )
         answers: list[tuple[np.ndarray, dict[str, Any]] | None] = [None] * self.num_envs
         for i in range(self.num_envs):
+            if self._queued[i]:  # the unasked autoreset's answer: superseded by this reset
+                self._queued[i] = False
+                try:
+                    alive = self._recv(i)[0]
+                except WorkerError:  # that reset failed; this one is tried afresh
+                    alive = True
+                if not alive:
+                    answers[i] = self._restart(i)
+                    continue
             data = {"seed": seeds[i], "options": options}
             if not self._send(i, "reset", data):
                 answers[i] = self._restart(i)
@@ -159,23 +182,38 @@ class RestartingVectorEnv(gym.vector.VectorEnv):
     def step(
         self, actions: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+        self.step_async(actions)
+        return self.step_wait()
+
+    def step_async(self, actions: np.ndarray) -> None:
+        """Send each worker its action (a worker whose episode ended is resetting already:
+        nothing to send); `step_wait` collects the answers."""
         actions = np.asarray(actions)
-        sent = np.zeros(self.num_envs, dtype=bool)
-        restarted = np.zeros(self.num_envs, dtype=bool)
-        results: list[Any] = [None] * self.num_envs
+        self._sent[:] = False
+        self._restarted[:] = False
+        results = self._results = [None] * self.num_envs
         for i in range(self.num_envs):
             if self._autoreset[i] and self._pending[i] is not None:
                 obs, info = self._pending[i]  # a restarted worker's fresh reset
                 self._pending[i] = None
                 results[i] = (obs, 0.0, False, False, info)
+            elif self._autoreset[i] and self._queued[i]:
+                self._sent[i] = True  # its reset's answer is queued
             elif self._autoreset[i]:
-                sent[i] = self._send(i, "reset", {})
+                self._sent[i] = self._send(i, "reset", {})
             else:
-                sent[i] = self._send(i, "step", actions[i].item() if actions.ndim else actions)
-            if results[i] is None and not sent[i]:
-                restarted[i] = True
+                self._sent[i] = self._send(
+                    i, "step", actions[i].item() if actions.ndim else actions
+                )
+            if results[i] is None and not self._sent[i]:
+                self._restarted[i] = True
+
+    def step_wait(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+        """The answers to `step_async`'s actions, batched (a dead worker restarted)."""
+        results, restarted = self._results, self._restarted
+        self._queued[:] = False
         for i in range(self.num_envs):
-            if sent[i]:
+            if self._sent[i]:
                 alive, answer = self._recv(i)
                 if not alive:
                     restarted[i] = True
@@ -183,6 +221,7 @@ class RestartingVectorEnv(gym.vector.VectorEnv):
                     results[i] = (answer[0], 0.0, False, False, answer[1])
                 else:
                     results[i] = answer
+                    self._queued[i] = bool(answer[2] or answer[3])  # it resets unasked
             if restarted[i] and self._autoreset[i]:  # died between episodes: the reset
                 obs, info = self._restart(i)
                 results[i] = (obs, 0.0, False, False, {**info, "worker_restarted": True})
@@ -195,18 +234,21 @@ class RestartingVectorEnv(gym.vector.VectorEnv):
         rewards = np.array([r[1] for r in results], dtype=np.float64)
         terminated = np.array([r[2] for r in results], dtype=bool)
         truncated = np.array([r[3] for r in results], dtype=bool)
-        infos: dict[str, Any] = {}
-        for i, r in enumerate(results):
-            infos = self._add_info(infos, r[4], i)
-            self._last_obs[i] = r[0]
+        infos = self._batch_infos([r[4] for r in results])
+        self._last_obs = [r[0] for r in results]
         self._autoreset = terminated | truncated
+        self._results = [None] * self.num_envs
         return obs, rewards, terminated, truncated, infos
 
+    def _batch_infos(self, infos: list[dict[str, Any]]) -> dict[str, Any]:
+        batched: dict[str, Any] = {}
+        for i, info in enumerate(infos):
+            batched = self._add_info(batched, info, i)
+        return batched
+
     def _batch_reset(self, answers) -> tuple[np.ndarray, dict[str, Any]]:
-        infos: dict[str, Any] = {}
-        for i, (obs, info) in enumerate(answers):
-            infos = self._add_info(infos, info, i)
-            self._last_obs[i] = obs
+        infos = self._batch_infos([info for _, info in answers])
+        self._last_obs = [obs for obs, _ in answers]
         return np.stack([a[0] for a in answers]), infos
 
     def close_extras(self, **kwargs: Any) -> None:
