@@ -20,8 +20,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
             "The main job on the embedded (approximate) University of Memphis map: build the "
             "SUMO network, rasterise the campus_loop circuit, train the modified DQN (tuned "
             "profile) for a few minutes, evaluate it greedily, run it in a SUMO traffic "
-            "scenario, and write a report directory (report.md, map.png, learning_curve.png, "
-            "trajectory.png, traffic.gif, JSON summaries, the training run) whose path it prints."
+            "scenario next to the priority rule, the speed-aware rule (on the scenario's lanes "
+            "counterpart) and SUMO's own driver, and write a report directory (report.md, "
+            "map.png, learning_curve.png, trajectory.png, traffic.gif, traffic_rule.gif, JSON "
+            "summaries, the training run) whose path it prints."
         ),
     )
     p.add_argument(
