@@ -176,3 +176,22 @@ def test_route_cues_point_at_the_circuit_ahead():
             assert obs[col] == pytest.approx(route_feature(bearing), abs=2e-3)
     with pytest.raises(UserError, match="route_cue_m: expected at most 4 distances > 0"):
         MemphisTrackEnv(route_cue_m=(10.0, -1.0))
+
+
+def test_traffic_rules_see_the_rays_and_the_traffic_columns_only():
+    """The rules read speed and signal right after the rays: the steering and route columns
+    between them are dropped first."""
+    from memphis_sumo.experiments.traffic_baselines import RaysAndTraffic
+
+    class Recorder:
+        name, obs_size = "recorder", 10
+
+        def act(self, obs):
+            self.seen = obs
+            return np.zeros(len(obs), dtype=np.int64)
+
+    rule = RaysAndTraffic(Recorder(), ObsLayout(7, 3, 2))
+    assert rule.obs_size == 13
+    obs = np.arange(26, dtype=np.float32).reshape(2, 13)
+    rule.act(obs)
+    np.testing.assert_array_equal(rule.policy.seen, obs[:, [0, 1, 2, 3, 4, 5, 6, 10, 11, 12]])
