@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import csv
 import json
 import os
 import signal
@@ -42,6 +43,22 @@ def test_smoke_run_on_the_track(tmp_path):
     assert any(not np.isnan(r["loss"]) for r in rows)  # learning started
     policy = load_policy(tmp_path / "run" / "best.pt", obs_size=7)
     assert policy.config.algo == "modified-dqn"
+    with (tmp_path / "run" / "evaluations.csv").open() as fh:
+        evals = list(csv.DictReader(fh))
+    steps = [int(e["global_step"]) for e in evals]
+    assert len(steps) >= 2 and 500 <= steps[0] < 1000 <= steps[1]  # every 500 steps
+    assert all(0.0 <= float(e["lap_completion_rate"]) <= 1.0 for e in evals)
+
+
+def test_a_resumed_run_keeps_the_evaluations_up_to_its_step(tmp_path):
+    from memphis_sumo.agents.run_log import EVAL_FIELDS, _open_evaluations
+
+    path = tmp_path / "evaluations.csv"
+    path.write_text(",".join(EVAL_FIELDS) + "\n500,3,1.5,0.5,0.6,10\n1000,6,3.0,1.0,1.0,20\n")
+    _open_evaluations(path, resume_step=800).close()
+    assert path.read_text().splitlines()[1:] == ["500,3,1.5,0.5,0.6,10"]
+    _open_evaluations(path, resume_step=None).close()  # a fresh run starts it again
+    assert path.read_text().splitlines() == [",".join(EVAL_FIELDS)]
 
 
 def test_same_seed_same_curve_on_the_track(tmp_path):

@@ -1,4 +1,5 @@
-"""A training run's episode history: one table, mirrored to episodes.csv and TensorBoard.
+"""A training run's history: one episode table, mirrored to episodes.csv and TensorBoard, and
+its periodic evaluations in evaluations.csv.
 
 The table (float64, one row per finished episode, columns CSV_FIELDS) is what last.pt stores,
 so a resume rewrites episodes.csv from it and never duplicates rows.
@@ -28,6 +29,11 @@ CSV_FIELDS = (
     "elapsed_s",
 )
 INT_FIELDS = frozenset({"episode", "global_step", "length", "lap_completed", "crashed"})
+# evaluations.csv: one row per periodic greedy evaluation (for learning curves and stability)
+EVAL_FIELDS = (
+    "global_step", "episode", "elapsed_s", "lap_completion_rate", "mean_progress", "mean_reward",
+)  # fmt: skip
+EVAL_SUMMARY_FIELDS = EVAL_FIELDS[3:]
 EPISODE_SCALARS = ("reward", "length", "progress", "lap_completed", "epsilon")
 
 
@@ -56,6 +62,8 @@ class EpisodeLog:
         for row in rows:
             self._append(row)
         self._csv_file.flush()
+        self._eval_file = _open_evaluations(Path(out_dir) / "evaluations.csv", resume_step)
+        self._eval_csv = csv.DictWriter(self._eval_file, fieldnames=EVAL_FIELDS)
         from torch.utils.tensorboard import SummaryWriter
 
         self._tb = SummaryWriter(str(Path(out_dir) / "tb"), purge_step=resume_step)
@@ -77,6 +85,18 @@ class EpisodeLog:
         if not math.isnan(row["loss"]):
             self._tb.add_scalar("train/loss", row["loss"], step)
 
+    def evaluation(
+        self, global_step: int, episode: int, elapsed_s: float, summary: dict[str, Any]
+    ) -> None:
+        """One periodic evaluation (started `elapsed_s` into the run): a row of
+        evaluations.csv and its TensorBoard scalars."""
+        row = {"global_step": global_step, "episode": episode, "elapsed_s": round(elapsed_s, 3)}
+        row.update({k: summary[k] for k in EVAL_SUMMARY_FIELDS})
+        self._eval_csv.writerow(row)
+        self._eval_file.flush()
+        for key in EVAL_SUMMARY_FIELDS:
+            self._tb.add_scalar(f"eval/{key}", summary[key], global_step)
+
     def scalar(self, tag: str, value: float, step: int) -> None:
         self._tb.add_scalar(tag, value, step)
 
@@ -95,4 +115,23 @@ class EpisodeLog:
 
     def close(self) -> None:
         self._csv_file.close()
+        self._eval_file.close()
         self._tb.close()
+
+
+def _open_evaluations(path: Path, resume_step: int | None):
+    """evaluations.csv for appending: a fresh run starts it; a resumed one keeps the rows up to
+    the step it resumes from (later ones were not saved in last.pt and are run again)."""
+    kept: list[dict[str, str]] = []
+    if resume_step is not None and path.is_file():
+        with path.open(newline="") as fh:
+            try:
+                kept = [r for r in csv.DictReader(fh) if int(r["global_step"]) <= resume_step]
+            except (KeyError, TypeError, ValueError):  # not ours any more: start it again
+                kept = []
+    fh = path.open("w", newline="")
+    writer = csv.DictWriter(fh, fieldnames=EVAL_FIELDS)
+    writer.writeheader()
+    writer.writerows(kept)
+    fh.flush()
+    return fh

@@ -85,6 +85,7 @@ class BestModelKeeper:
         episode: int,
         global_step: int,
         confirm: bool = True,
+        elapsed_s: float = math.nan,
     ) -> None:
         """Evaluate `policy`; write `payload()` plus the evaluation to best.pt if it is the best.
         `confirm=False` skips the confirmation episodes (a run past its time budget)."""
@@ -92,8 +93,7 @@ class BestModelKeeper:
             return
         results = self.run(policy, self.episodes, self.first_seed)
         summary = summarise(results)
-        for key in ("lap_completion_rate", "mean_progress", "mean_reward"):
-            self.log.scalar(f"eval/{key}", summary[key], global_step)
+        self.log.evaluation(global_step, episode, elapsed_s, summary)
         if self.on_evaluation is not None:
             report = {k: v for k, v in summary.items() if k != "per_episode"}
             self.on_evaluation(

@@ -363,7 +363,9 @@ class _Session:
             return record
 
         c = self.counters
-        self.keeper.evaluate(policy, payload, c.episode, c.global_step, confirm=confirm)
+        self.keeper.evaluate(
+            policy, payload, c.episode, c.global_step, confirm=confirm, elapsed_s=c.elapsed_s()
+        )
 
     def _save_last(self, model: Callable[[], dict[str, Any]], learner_state: dict[str, Any]):
         save_last(

@@ -26,8 +26,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="train a DQN-family agent on the campus track",
         description=(
             "Train one algorithm on MemphisTrack-v0 (random spawns on the circuit) or on the env "
-            "a scenario file names. Writes config.json, episodes.csv, TensorBoard logs (tb/), "
-            "last.pt after every episode (atomic; what --resume continues from) and best.pt "
+            "a scenario file names. Writes config.json, episodes.csv, evaluations.csv (every "
+            "periodic evaluation), TensorBoard logs (tb/), last.pt after every episode (atomic; what --resume continues from) and best.pt "
             "(best periodic greedy evaluation) into the run directory."
         ),
     )
