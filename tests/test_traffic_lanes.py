@@ -34,14 +34,15 @@ def _env(scenario, **changes):
 def test_routed_ego_sees_its_signals_and_controls_its_speed(scenario):
     env = _env(scenario)
     try:
-        assert env.action_space.n == 9 and env.observation_space.shape == (10,)
+        base = env.metadata["obs_layout"].size  # rays (and steering, route cues), then these
+        assert env.action_space.n == 9 and env.observation_space.shape == (base + 3,)
         obs, info = env.reset(seed=0)
         api = env.backend._api
         route = api.vehicle.getRoute(EGO_ID)
         edges = env.track.circuit.edges
         assert len(route) == 2 * len(edges) and set(route) == set(edges)  # not a one-edge route
         assert api.vehicle.getNextTLS(EGO_ID) and info["signal_state"] is not None
-        assert obs[8] in (0.0, 0.5, 1.0) and 0.0 <= obs[9] <= 1.0
+        assert obs[base + 1] in (0.0, 0.5, 1.0) and 0.0 <= obs[base + 2] <= 1.0
         v0 = info["speed_mps"]
         decel = api.vehicletype.getDecel(f"{EGO_ID}_type")
         _, reward, *_, info = env.step(STRAIGHT + 3 * BRAKE)
@@ -50,7 +51,7 @@ def test_routed_ego_sees_its_signals_and_controls_its_speed(scenario):
             obs, reward, terminated, truncated, info = env.step(STRAIGHT + 3 * BRAKE)
         assert info["speed_mps"] == 0.0 and not terminated
         assert reward == 0.0  # standing still earns nothing
-        assert obs[7] == 0.0  # observed speed
+        assert obs[base] == 0.0  # observed speed
         progress = info["progress"]
         obs, reward, *_, info = env.step(STRAIGHT + 3 * KEEP)
         assert info["progress"] == progress and reward == 0.0
