@@ -56,11 +56,16 @@ def test_routed_ego_sees_its_signals_and_controls_its_speed(scenario):
         obs, reward, *_, info = env.step(STRAIGHT + 3 * KEEP)
         assert info["progress"] == progress and reward == 0.0
         assert api.vehicle.getRoadID(EGO_ID) in route or api.vehicle.getRoadID(EGO_ID)[0] == ":"
+        length_m = env.track.circuit.length_m
         for _ in range(60):  # accelerate: capped by the lane's limit
-            *_, terminated, truncated, info = env.step(STRAIGHT + 3 * 1)
+            before = info["progress"]
+            _, reward, terminated, truncated, info = env.step(STRAIGHT + 3 * 1)
             if terminated:
                 break
             assert info["speed_mps"] <= info["speed_limit_mps"] + 1e-9
+            # paid per metre of progress (0.1 / m in this scenario), not per step
+            metres = (info["progress"] - before) * length_m
+            assert reward == pytest.approx(0.1 * metres, abs=1e-6) and metres > 0
     finally:
         env.close()
 

@@ -3,7 +3,8 @@ differently (the log transform is for distances only; the priority rule reads ra
 
 Columns are always in this order: `rays` distance readings (distance / range, sensor 0
 leftmost), then the steering level if `steer_levels > 0`, then `route` route cues, then
-whatever else the env appends (the traffic env's speed and signal). Envs publish theirs as `metadata["obs_layout"]`.
+whatever else the env appends (the traffic env's speed and signal). Envs publish theirs as
+`metadata["obs_layout"]`; checkpoints store it.
 """
 
 from __future__ import annotations
@@ -17,7 +18,8 @@ STEER_LEVELS_MAX = 64
 
 @dataclass(frozen=True)
 class ObsLayout:
-    """The observation's columns: `rays` readings, then a steering column when steer_levels > 0."""
+    """The observation's columns: `rays` readings, a steering column when steer_levels > 0,
+    then `route` route cues."""
 
     rays: int
     steer_levels: int = 0  # "rate" steering's levels a side; 0: no steering column

@@ -87,6 +87,18 @@ class MemphisTrafficEnv(MemphisTrackEnv):
         if traffic.max_steps is not None:
             overrides.setdefault("max_steps", traffic.max_steps)
         config = resolve_config(config, overrides)
+        if traffic.reward_progress_per_m is not None:  # paid by the kernel, per metre
+            crash = (
+                config.reward_crash
+                if traffic.reward_collision is None
+                else traffic.reward_collision
+            )
+            config = dataclasses.replace(
+                config,
+                reward_step=0.0,
+                reward_progress_per_m=traffic.reward_progress_per_m,
+                reward_crash=crash,
+            )
         if traffic.timeout_s is not None:  # the time-out is a step limit
             steps = max(1, math.ceil(traffic.timeout_s / config.dt_s - 1e-9))
             config = dataclasses.replace(config, max_steps=steps)
@@ -125,7 +137,6 @@ class MemphisTrafficEnv(MemphisTrackEnv):
         self.red_light_violations = 0
         self._ttc_s = math.inf
         self._sumo_colliding: tuple[str, ...] = ()
-        self._progress_prev = 0.0
         self.speed_mps = config.speed_mps
         w = self.world
         self._base_step_px = float(w.kernel_params[batch.P_STEP_PX])
@@ -301,7 +312,6 @@ class MemphisTrafficEnv(MemphisTrackEnv):
             self._reset_seed = None
             if self._sumo_error is not None:
                 raise SumoError(f"SUMO cannot start this scenario: {first}")
-        self._progress_prev = float(self.world.state[0, batch.PROGRESS])
         return obs, info
 
     def _spawn_blocked(self, info: dict[str, Any]) -> bool:
@@ -467,22 +477,12 @@ class MemphisTrafficEnv(MemphisTrackEnv):
         return np.concatenate([obs, np.asarray(extra, dtype=np.float32)])
 
     def _reward(self) -> float:
-        """The track env's reward, or progress in metres along the route (reward_progress_per_m)
-        plus the collision penalty; a red-light violation adds reward_red_light."""
-        t = self.traffic
-        if t.reward_progress_per_m is None:
-            reward = super()._reward()
-        else:
-            crashed = int(self.world.istate[0, batch.CTYPE]) != batch.COLLISION_NONE
-            progress = float(self.world.state[0, batch.PROGRESS])
-            length = self.track.circuit.length_m
-            reward = t.reward_progress_per_m * (progress - self._progress_prev) * length
-            self._progress_prev = progress
-            if crashed:
-                penalty = t.reward_collision
-                reward += self.config.reward_crash if penalty is None else penalty
+        """The track env's reward (with [traffic] reward_progress_per_m: progress in metres
+        along the route plus the collision penalty, set up in __init__); a red-light violation
+        adds reward_red_light."""
+        reward = super()._reward()
         if self._violation:
-            reward += t.reward_red_light
+            reward += self.traffic.reward_red_light
         return reward
 
     def _read_traffic(self, context: dict[str, dict[int, Any]]) -> None:

@@ -139,10 +139,9 @@ def _step_range(
         state[i, S] = s_new
         istate[i, SEG] = seg
         state[i, PROGRESS] += ds / length_px
-        if ctype != COLLISION_NONE:
-            reward_out[i] = params[P_REWARD_CRASH]
-        else:
-            reward_out[i] = params[P_REWARD_STEP] + params[P_REWARD_PROGRESS] * ds
+        reward_out[i] = params[P_REWARD_PROGRESS] * ds + (
+            params[P_REWARD_CRASH] if ctype != COLLISION_NONE else params[P_REWARD_STEP]
+        )
     trace_rays(block_index, cone_table, ox, oy, dx, dy, sector, max_range, dist)
     clip_by_obstacles(ox, oy, dx, dy, obstacles, dist)
     inv_range = 1.0 / max_range
@@ -155,9 +154,8 @@ def _step_range(
             obs_out[i, j] = dist[(i - lo) * n_rays + j] * inv_range
         if steer_column:
             obs_out[i, n_rays] = 0.5 + 0.5 * istate[i, STEER] * inv_levels
-        for r in range(
-            n_route
-        ):  # bearing of the route point ahead (envs.observation.route_feature)
+        # route cues: bearings of the route points ahead (envs.observation.route_feature)
+        for r in range(n_route):
             tx, ty = point_ahead(
                 centre_x_px, centre_y_px, cum_s_px, state[i, S], istate[i, SEG],
                 params[P_ROUTE_0 + r],
