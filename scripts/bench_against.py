@@ -36,7 +36,10 @@ BENCHES: dict[str, tuple[list[str], dict[str, str]]] = {
     ),
     "train": (
         ["--steps", "5000"],
-        {"ours env steps/s": r"^ours\s+([\d.]+)", "ours / SB3": r"ratio ours / SB3: ([\d.]+)x"},
+        {
+            "ours env steps/s": r"^\s*ours\s+median\s+([\d.]+)",
+            "ours / SB3": r"ratio ours / SB3\s+median\s+([\d.]+)",
+        },
     ),
     "traffic": (
         ["--steps", "600", "--rounds", "2"],
