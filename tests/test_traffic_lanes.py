@@ -31,6 +31,23 @@ def _env(scenario, **changes):
     return make_env(s)
 
 
+def _spawn_behind_a_vehicle(env, gap_m: float) -> bool:
+    """Reset (seed 2), then respawn the ego `gap_m` behind a vehicle on the circuit that SUMO
+    then reports as its leader; False if there is none."""
+    env.reset(seed=2)
+    api = env.backend._api
+    circuit = env.track.circuit
+    for vid in api.vehicle.getIDList():
+        if vid != EGO_ID and api.vehicle.getRoadID(vid) in set(circuit.edges):
+            x, y = api.vehicle.getPosition(vid)
+            s_m = float(circuit.project(x, y)[0])
+            _, info = env.reset(options={"pose_m": circuit.pose_at(s_m - gap_m)})
+            leader = api.vehicle.getLeader(EGO_ID, 60.0)
+            if leader and leader[0] == vid and info["collision_type"] is None:
+                return True
+    return False
+
+
 def test_routed_ego_sees_its_signals_and_controls_its_speed(scenario):
     env = _env(scenario)
     try:
@@ -103,19 +120,7 @@ def test_our_collision_matches_sumos_on_a_staged_crash(scenario):
     own collision check (--collision.action warn) flag the same vehicle within a step."""
     env = _env(scenario, sumo_collisions=True)
     try:
-        env.reset(seed=2)
-        api = env.backend._api
-        circuit = env.track.circuit
-        edges = set(circuit.edges)
-        for vid in api.vehicle.getIDList():  # a vehicle on the circuit: spawn 15 m behind it
-            if vid != EGO_ID and api.vehicle.getRoadID(vid) in edges:
-                x, y = api.vehicle.getPosition(vid)
-                s_m = float(circuit.project(x, y)[0])
-                _, info = env.reset(options={"pose_m": circuit.pose_at(s_m - 20.0)})
-                leader = api.vehicle.getLeader(EGO_ID, 60.0)
-                if leader and leader[0] == vid and info["collision_type"] is None:
-                    break
-        else:
+        if not _spawn_behind_a_vehicle(env, 20.0):
             pytest.skip("no vehicle on the circuit to stage the crash with")
         ours = sumo = None
         for k in range(200):
@@ -162,18 +167,7 @@ def test_time_to_collision_on_a_staged_approach(scenario):
     collision recomputed from SUMO's context each step, and it falls as the gap closes."""
     env = _env(scenario)
     try:
-        env.reset(seed=2)
-        api = env.backend._api
-        circuit = env.track.circuit
-        for vid in api.vehicle.getIDList():  # a vehicle on the circuit: spawn 30 m behind it
-            if vid != EGO_ID and api.vehicle.getRoadID(vid) in set(circuit.edges):
-                x, y = api.vehicle.getPosition(vid)
-                s_m = float(circuit.project(x, y)[0])
-                _, info = env.reset(options={"pose_m": circuit.pose_at(s_m - 30.0)})
-                leader = api.vehicle.getLeader(EGO_ID, 60.0)
-                if leader and leader[0] == vid and info["collision_type"] is None:
-                    break
-        else:
+        if not _spawn_behind_a_vehicle(env, 30.0):
             pytest.skip("no vehicle on the circuit to stage the approach with")
         ttcs = []
         for _ in range(100):
