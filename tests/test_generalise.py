@@ -118,3 +118,14 @@ def test_a_tiny_run_writes_the_report(files):
     assert (out / "learning_curves.png").is_file()
     report = (out / "report.md").read_text()
     assert "### good" in report and "train --algo modified-dqn --profile tuned" in report
+
+
+def test_report_commands_name_python_not_this_interpreters_path():
+    from memphis_sumo.experiments.generalise import _shown
+
+    assert _shown([sys.executable, "-m", "memphis_sumo.cli", "train"]) == (
+        "python -m memphis_sumo.cli train"
+    )
+    assert _shown(["memphis-sumo", "evaluate", "--model", "a b.pt"]) == (
+        "memphis-sumo evaluate --model 'a b.pt'"
+    )

@@ -90,6 +90,11 @@ def _build_track(scenario: Any) -> Any:
         raise UserError(f"{scenario.path}: {exc}") from None
 
 
+def _shown(cmd: list[str]) -> str:
+    """A command line as the report shows it: `python` for this interpreter's full path."""
+    return shlex.join(["python", *cmd[1:]] if cmd[0] == sys.executable else cmd)
+
+
 def _cli() -> list[str]:
     return [sys.executable, "-m", "memphis_sumo.cli"]
 
@@ -142,7 +147,7 @@ def _evaluate_ours(model: Path, scenario: Path, episodes: int, out_json: Path) -
     if proc.returncode != 0:
         tail = (proc.stderr or proc.stdout).strip().splitlines()[-1:] or ["no output"]
         raise UserError(f"generalise: evaluate {model} on {scenario} failed: {tail[0]}")
-    return {"command": shlex.join(cmd), **json.loads(out_json.read_text())}
+    return {"command": _shown(cmd), **json.loads(out_json.read_text())}
 
 
 def _evaluate_policy(policy: Any, scenario: Path, episodes: int) -> dict:
@@ -214,7 +219,7 @@ def run_generalise(config: GeneraliseConfig) -> Path:
     }  # fmt: skip
     for seed in config.seeds:
         cmds = train_commands(config, seed, runs)
-        results["commands"] += [shlex.join(c) for c in cmds.values()]
+        results["commands"] += [_shown(c) for c in cmds.values()]
         _run_side_by_side(cmds, runs / f"logs-seed{seed}")
         ours_dir = runs / f"modified-dqn-seed{seed}"
         policies = {"modified-dqn": load_policy(ours_dir / "best.pt")}
