@@ -134,12 +134,12 @@ class NumpyActor:
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
         x = np.asarray(obs, dtype=np.float32)
-        if self.log_columns:
-            x = x.copy()
+        if self.log_columns:  # as QNetwork.forward: the rays logged, the rest as they are
             k = self.log_columns
-            x[:, :k] = np.log1p(x[:, :k] * np.float32(LOG_SCALE)) * np.float32(
+            rays = np.log1p(x[:, :k] * np.float32(LOG_SCALE)) * np.float32(
                 1.0 / math.log1p(LOG_SCALE)
             )
+            x = rays if k == x.shape[1] else np.concatenate([rays, x[:, k:]], axis=1)
         last = len(self.weights) - 1
         for i, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
             x = np.einsum("bi,oi->bo", x, w)
