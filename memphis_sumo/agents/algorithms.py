@@ -22,11 +22,13 @@ Each algorithm is a choice of four flags (`ALGORITHMS`), not a copied variant:
 | train_frequency       | every step       | every 4 env steps (batch 128)                 |
 | replay memory / start | 3000 / 500       | 500000 / 1000                                 |
 | priority_factor       | 5.0              | 0.25 (modified DQN only)                      |
-| learning rate (Adam)  | 1e-3             | 5e-4                                          |
+| learning rate (Adam)  | 1e-3             | 1e-4                                          |
+| greedy policy         | online network   | running average of it (1e-3 per update)       |
 
 Unchanged: the 7-64-64-3 network, batch 128, gamma 0.97. Tried on the tuned profile and not
 adopted (both made the best model worse, seeds 0 and 1, 4 min runs): Polyak target updates and a
-linear learning-rate decay.
+linear learning-rate decay; nor a target sync every 2000 steps at 1e-4 (no steadier curve,
+seeds 0 and 1, 3 min).
 """
 
 from __future__ import annotations
@@ -101,6 +103,10 @@ class AgentConfig:
     epsilon_decay_steps: int = 0  # if > 0: linear decay over this many env steps instead
     priority_factor: float = 5.0  # ours: added to the rule's action's Q-value (modified DQN)
     priority_margin: float = 0.1  # ours: relative left/right imbalance that counts as a side
+    # ours: > 0 makes the greedy policy (evaluations, best.pt) a running average of the online
+    # weights, moved this fraction toward them after every update (weight averaging, Nikishin
+    # et al. 2018); 0: the greedy policy is the online network, as in the paper
+    policy_averaging: float = 0.0
 
     @property
     def flags(self) -> UpdateFlags:
@@ -127,6 +133,10 @@ class AgentConfig:
         if not 0.0 < self.epsilon_decay <= 1.0:
             raise ValueError(
                 f"epsilon_decay: expected a number in (0, 1], got {self.epsilon_decay}"
+            )
+        if not 0.0 <= self.policy_averaging <= 1.0:
+            raise ValueError(
+                f"policy_averaging: expected a number in [0, 1], got {self.policy_averaging}"
             )
         if any(h < 1 for h in self.hidden_sizes):
             raise ValueError(f"hidden_sizes: expected sizes >= 1, got {self.hidden_sizes}")
@@ -155,9 +165,13 @@ TUNED: dict[str, object] = {
     # one update of 128 every 4 env steps: updates cost ~1 ms on this CPU against ~0.1 ms for
     # an env step, and each transition is still sampled ~32 times while in the replay memory
     "train_frequency": 4,
-    # half the paper-profile rate: with 1e-3 the greedy lap rate peaked after ~50k steps and
-    # then oscillated (100% -> 0% -> 100% between evaluations)
-    "learning_rate": 5e-4,
+    # a tenth of the paper-profile rate, and the greedy policy a running average of the online
+    # weights (time constant 1000 updates, 4000 env steps): at 5e-4 with the online network as
+    # the policy, the greedy lap rate swung 1.0 -> 0.0 -> 1.0 between evaluations 5000 steps
+    # apart and only 9-13% of the evaluations after the first at >= 0.9 stayed there (3 seeds,
+    # 5 min; docs/results/stability); 2e-4: 69% and 12%, 1e-4 alone: 81% and 16% (seeds 0, 1, 3 min)
+    "learning_rate": 1e-4,
+    "policy_averaging": 1e-3,
     # a replay memory that holds most of a 10-minute run keeps the rare corner transitions
     # (4 right-angle turns in a ~1800-step lap): with 50k, once the agent lapped, the crashes
     # at the hard corner were overwritten and the lap rate collapsed after ~100k steps

@@ -49,6 +49,12 @@ class Learner:
         self.target_net.load_state_dict(self.q_net.state_dict())
         self.target_net.requires_grad_(False)
         self._bootstrap_net = bootstrap_network(self.flags, self.q_net, self.target_net)
+        # the network the greedy policy uses: the online one, or a running average of it
+        self.policy_net = self.q_net
+        if config.policy_averaging > 0:
+            self.policy_net = QNetwork(*net_args, log_columns=self.layout.rays)
+            self.policy_net.load_state_dict(self.q_net.state_dict())
+            self.policy_net.requires_grad_(False)
         self._actor = NumpyActor(self.q_net)  # numpy forward pass on views of q_net's weights
         self.optimizer = make_optimizer(self.q_net, config.learning_rate)
         self.buffer = ReplayBuffer(config.buffer_capacity, obs_size, seed=seed + 1)
@@ -106,20 +112,29 @@ class Learner:
             loss=cfg.loss,
             max_grad_norm=cfg.max_grad_norm,
         )
+        if self.policy_net is not self.q_net:
+            with torch.no_grad():
+                self.policy_net.flat.lerp_(self.q_net.flat, cfg.policy_averaging)
         return float(loss)
 
     # -- checkpoints (the `training` part of last.pt) ---------------------------------------
+    # A checkpoint's `q_network` is the policy's network; with policy averaging the online
+    # network it averages is saved here as `online_network`.
     def state_dict(self) -> dict[str, Any]:
-        return {
+        state = {
             "target_network": self.target_net.state_dict(),
             "optimizer": self.optimizer.state_dict(),
             "buffer": self.buffer.state_dict(),
             "rng_numpy": self.rng.bit_generator.state,
             "rng_torch": torch.get_rng_state(),
         }
+        if self.policy_net is not self.q_net:
+            state["online_network"] = self.q_net.state_dict()
+        return state
 
     def load_state_dict(self, q_network: dict[str, Any], training: dict[str, Any]) -> None:
-        self.q_net.load_state_dict(q_network)
+        self.policy_net.load_state_dict(q_network)
+        self.q_net.load_state_dict(training.get("online_network", q_network))
         self.target_net.load_state_dict(training["target_network"])
         self.optimizer.load_state_dict(training["optimizer"])
         self.buffer.load_state_dict(training["buffer"])

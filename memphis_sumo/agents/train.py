@@ -131,10 +131,10 @@ def train(
         run.check_saved_fits(learner)
         learner.load_state_dict(run.saved["q_network"], run.saved["training"])
     run.open_log()
-    policy = GreedyPolicy(learner.q_net, cfg, run.layout)
+    policy = GreedyPolicy(learner.policy_net, cfg, run.layout)
 
     def model() -> dict[str, Any]:
-        return model_payload(cfg, learner.q_net, run.obs_size, run.layout)
+        return model_payload(cfg, learner.policy_net, run.obs_size, run.layout)
 
     obs = run.reset_envs()
     progress = TrainProgress(run.budget, run.counters, cfg.algo, progress_bar)
