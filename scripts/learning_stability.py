@@ -58,6 +58,7 @@ def stability(evals: list[dict[str, float]]) -> dict[str, float | int | None]:
         "later_evaluations": len(later),
         "later_at_goal": sum(r >= GOAL for r in later),
         "later_at_goal_fraction": (sum(r >= GOAL for r in later) / len(later)) if later else None,
+        "later_mean": (sum(later) / len(later)) if later else None,
         "best": max(rates) if rates else None,
         "last": rates[-1] if rates else None,
     }
@@ -90,15 +91,16 @@ def write_report(out: Path, args: argparse.Namespace, per_seed: dict[int, dict],
         "evaluation is 20 greedy random-spawn episodes (seeds 10000+) every 5000 env steps.",
         "",
         "| seed | evaluations | first >= 0.9 at (env steps) | (s) | later evaluations >= 0.9 |"
-        " best | last |",
-        "|---|---|---|---|---|---|---|",
+        " their mean lap rate | best | last |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for seed, s in per_seed.items():
         frac = s["later_at_goal_fraction"]
         later = f"{s['later_at_goal']} / {s['later_evaluations']}" + _fmt(frac, " ({:.0%})")
         lines.append(
             f"| {seed} | {s['evaluations']} | {_fmt(s['first_at_goal_step'], '{:,}')} | "
-            f"{_fmt(s['first_at_goal_s'], '{:.0f}')} | {later} | {_fmt(s['best'], '{:.2f}')} | "
+            f"{_fmt(s['first_at_goal_s'], '{:.0f}')} | {later} | {_fmt(s['later_mean'], '{:.2f}')} | "
+            f"{_fmt(s['best'], '{:.2f}')} | "
             f"{_fmt(s['last'], '{:.2f}')} |"
         )
     met = sum((s["later_at_goal_fraction"] or 0.0) >= 0.8 for s in per_seed.values())
