@@ -55,7 +55,10 @@ def main() -> None:
     parser.add_argument("--eval-episodes", type=int, default=3)
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
-        times = {e: run_engine(e, Path(tmp) / e, args) for e in ("local", "ray")}
+        times = {}
+        for engine in ("local", "ray"):  # each printed as it ends: a long bench shows progress
+            times[engine] = run_engine(engine, Path(tmp) / engine, args)
+            print(f"--engine {engine} finished in {times[engine]:.1f} s", flush=True)
         same = per_run(Path(tmp) / "local") == per_run(Path(tmp) / "ray")
     runs = 4 * args.seeds
     print(
