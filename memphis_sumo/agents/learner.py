@@ -26,7 +26,8 @@ from memphis_sumo.envs.observation import ObsLayout
 
 
 class Learner:
-    """Online + target Q-networks, Adam, replay memory and RNG, seeded from `seed`."""
+    """Online + target Q-networks, the greedy policy's network (the online one, or with
+    `policy_averaging` a running average of it), Adam, replay memory and RNG, seeded from `seed`."""
 
     def __init__(
         self,

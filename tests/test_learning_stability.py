@@ -1,0 +1,38 @@
+"""scripts/learning_stability.py's figures: what counts as a later evaluation at the goal."""
+
+from __future__ import annotations
+
+import importlib.util
+from pathlib import Path
+
+SCRIPT = Path(__file__).resolve().parents[1] / "scripts" / "learning_stability.py"
+
+
+def _stability():
+    spec = importlib.util.spec_from_file_location("learning_stability", SCRIPT)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module.stability
+
+
+def _evals(rates):
+    return [
+        {"global_step": 5000.0 * (k + 1), "elapsed_s": 2.0 * (k + 1), "lap_completion_rate": r}
+        for k, r in enumerate(rates)
+    ]
+
+
+def test_counts_only_the_evaluations_after_the_first_at_the_goal():
+    s = _stability()(_evals([0.0, 0.5, 0.9, 1.0, 0.85, 0.95, 0.2]))
+    assert s["first_at_goal_step"] == 15000 and s["first_at_goal_s"] == 6.0
+    assert (s["later_evaluations"], s["later_at_goal"]) == (4, 2)
+    assert s["later_at_goal_fraction"] == 0.5
+    assert abs(s["later_mean"] - 0.75) < 1e-12
+    assert (s["best"], s["last"]) == (1.0, 0.2)
+
+
+def test_a_run_that_never_reaches_the_goal_has_no_later_figures():
+    s = _stability()(_evals([0.1, 0.85]))
+    assert s["first_at_goal_step"] is None
+    assert s["later_evaluations"] == 0 and s["later_at_goal_fraction"] is None
+    assert s["later_mean"] is None
