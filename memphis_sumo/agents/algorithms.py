@@ -22,13 +22,13 @@ Each algorithm is a choice of four flags (`ALGORITHMS`), not a copied variant:
 | train_frequency       | every step       | every 4 env steps (batch 128)                 |
 | replay memory / start | 3000 / 500       | 500000 / 1000                                 |
 | priority_factor       | 5.0              | 0.25 (modified DQN only)                      |
-| learning rate (Adam)  | 1e-3             | 1e-4                                          |
-| greedy policy         | online network   | running average of it (1e-3 per update)       |
+| learning rate (Adam)  | 1e-3             | 5e-4                                          |
 
 Unchanged: the 7-64-64-3 network, batch 128, gamma 0.97. Tried on the tuned profile and not
 adopted (both made the best model worse, seeds 0 and 1, 4 min runs): Polyak target updates and a
-linear learning-rate decay; nor a target sync every 2000 steps at 1e-4 (no steadier curve,
-seeds 0 and 1, 3 min).
+linear learning-rate decay. `policy_averaging` (off in both profiles) makes the greedy policy a
+running average of the online weights; with a learning rate of 1e-4 it gives a steadier curve
+on the campus loop but slower learning on the street track set (docs/results/stability).
 """
 
 from __future__ import annotations
@@ -165,13 +165,11 @@ TUNED: dict[str, object] = {
     # one update of 128 every 4 env steps: updates cost ~1 ms on this CPU against ~0.1 ms for
     # an env step, and each transition is still sampled ~32 times while in the replay memory
     "train_frequency": 4,
-    # a tenth of the paper-profile rate, and the greedy policy a running average of the online
-    # weights (time constant 1000 updates, 4000 env steps): at 5e-4 with the online network as
-    # the policy, the greedy lap rate swung 1.0 -> 0.0 -> 1.0 between evaluations 5000 steps
-    # apart and only 9-13% of the evaluations after the first at >= 0.9 stayed there (3 seeds,
-    # 5 min; docs/results/stability); 2e-4: 69% and 12%, 1e-4 alone: 81% and 16% (seeds 0, 1, 3 min)
-    "learning_rate": 1e-4,
-    "policy_averaging": 1e-3,
+    # half the paper-profile rate: with 1e-3 the greedy lap rate peaked after ~50k steps and
+    # then oscillated (100% -> 0% -> 100% between evaluations). 1e-4 with policy_averaging
+    # 1e-3 steadies the campus curve (docs/results/stability) but learns the street track set
+    # too slowly for 15 minutes (seeds 0, 1: held-out lap rates fell on 5 of 8 circuits, rose on 1)
+    "learning_rate": 5e-4,
     # a replay memory that holds most of a 10-minute run keeps the rare corner transitions
     # (4 right-angle turns in a ~1800-step lap): with 50k, once the agent lapped, the crashes
     # at the hard corner were overwritten and the lap rate collapsed after ~100k steps
