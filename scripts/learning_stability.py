@@ -30,6 +30,7 @@ def train_command(args: argparse.Namespace, seed: int, run: Path) -> list[str]:
         "--profile", "tuned", "--max-minutes", f"{args.max_minutes:g}", "--seed", str(seed),
         "--out", str(run), "--no-progress",
     ]  # fmt: skip
+    cmd += [f"--agent={item}" for item in args.agent]
     return cmd + (["--scenario", str(args.scenario)] if args.scenario else [])
 
 
@@ -86,7 +87,7 @@ def write_report(out: Path, args: argparse.Namespace, per_seed: dict[int, dict],
     lines = [
         "# Stable learning: does the greedy lap rate stay at >= 0.9 once it gets there?",
         "",
-        f"{args.algo}, tuned profile, {args.scenario or 'the campus loop (MemphisTrack-v0)'}, "
+        f"{args.algo}, tuned profile{''.join(f', {a}' for a in args.agent)}, {args.scenario or 'the campus loop (MemphisTrack-v0)'}, "
         f"{args.max_minutes:g} min per seed, seeds {', '.join(map(str, per_seed))}; an "
         "evaluation is 20 greedy random-spawn episodes (seeds 10000+) every 5000 env steps.",
         "",
@@ -125,6 +126,8 @@ def main() -> None:
     p.add_argument("--max-minutes", type=float, default=5.0, help="per run (default: 5)")
     p.add_argument("--algo", default="modified-dqn", help="default: modified-dqn")
     p.add_argument("--scenario", type=Path, default=None, help="default: the campus loop")
+    p.add_argument("--agent", action="append", default=[], metavar="FIELD=VALUE",
+                   help="passed on to train --agent (repeatable)")  # fmt: skip
     p.add_argument("--jobs", type=int, default=2, help="runs at a time (default: 2)")
     p.add_argument("--runs", type=Path, default=Path("runs/stability"))
     p.add_argument("--out", type=Path, default=Path("docs/results/stability"))

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import pytest
 
 from memphis_sumo.cli import main
@@ -37,6 +39,11 @@ def test_evaluate_corrupt_model(capsys, tmp_path):
         (["train", "--algo", "dqn", "--num-envs", "0"], "--num-envs: expected an integer >= 1"),
         (["train", "--algo", "dqn", "--confirm-episodes", "-1"], "--confirm-episodes: expected"),
         (["train", "--algo", "dqn", "--confirm-episodes", "9990"], "at most 10000"),
+        (["train", "--algo", "dqn", "--agent", "lr"], "--agent 'lr': expected FIELD=VALUE"),
+        (["train", "--algo", "dqn", "--agent", "lr=1"], "--agent: unknown key 'lr'"),
+        (["train", "--algo", "dqn", "--agent", "gamma=x"], "gamma: expected a number, got 'x'"),
+        (["train", "--algo", "dqn", "--agent", "gamma=2"], "gamma: expected a number in [0, 1]"),
+        (["train", "--algo", "dqn", "--agent", "algo=dqn"], "set it with --algo"),
         (["compare", "--algos", "dqn,sarsa"], "--algos: unknown algorithm 'sarsa'"),
         (["compare", "--seeds", "0"], "--seeds: expected an integer >= 1"),
     ],
@@ -52,3 +59,14 @@ def test_resume_without_a_run(capsys, tmp_path):
         ["train", "--algo", "dqn", "--resume", "--out", str(tmp_path / "r"), "--no-progress"],
     )
     assert code == 2 and "nothing to resume" in err
+
+
+def test_agent_overrides_apply_to_the_profile_and_are_recorded(tmp_path):
+    out = tmp_path / "run"
+    argv = ["train", "--algo", "dqn", "--profile", "tuned", "--episodes", "1", "--out", str(out),
+            "--max-episode-steps", "20", "--eval-episodes", "1", "--confirm-episodes", "0",
+            "--agent", "learning_rate=2e-4", "--agent", "loss=mse", "--no-progress"]  # fmt: skip
+    assert main(argv) == 0
+    agent = json.loads((out / "config.json").read_text())["agent"]
+    assert agent["learning_rate"] == 2e-4 and agent["loss"] == "mse"
+    assert agent["buffer_capacity"] == 500_000  # the rest is the tuned profile

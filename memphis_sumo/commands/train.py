@@ -20,6 +20,35 @@ def max_traffic_envs() -> int:
     return 4 * (os.cpu_count() or 1)
 
 
+def agent_config(algo: str, profile: str, items: list[str]):
+    """The profile's AgentConfig with `--agent FIELD=VALUE` overrides, checked like a config
+    file (a UserError names the field and what it expected)."""
+    import sys
+
+    from memphis_sumo.agents.algorithms import AgentConfig, make_config
+    from memphis_sumo.config import from_dict, to_dict
+    from memphis_sumo.errors import UserError
+
+    if sys.version_info >= (3, 11):
+        import tomllib
+    else:  # pragma: no cover
+        import tomli as tomllib
+
+    values = to_dict(make_config(algo, profile))
+    for item in items:
+        field, sep, text = item.partition("=")
+        field = field.strip()
+        if not sep or not field:
+            raise UserError(f"--agent {item!r}: expected FIELD=VALUE, e.g. learning_rate=1e-4")
+        if field in ("algo", "profile"):
+            raise UserError(f"--agent {field}: set it with --{field}")
+        try:
+            values[field] = tomllib.loads(f"value = {text}")["value"]
+        except tomllib.TOMLDecodeError:
+            values[field] = text.strip()  # a bare word such as huber
+    return from_dict(AgentConfig, values, where="--agent")
+
+
 def register(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser(
         "train",
@@ -45,6 +74,15 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         default="paper",
         help="hyperparameters: 'paper' (the paper's values, default) or 'tuned' (faster "
         "learning on a CPU; see memphis_sumo.agents.algorithms.TUNED)",
+    )
+    p.add_argument(
+        "--agent",
+        action="append",
+        default=[],
+        metavar="FIELD=VALUE",
+        help="override one AgentConfig field of the profile, e.g. --agent learning_rate=1e-4 "
+        "--agent policy_averaging=1e-3 (repeatable; VALUE is read as TOML, else as a string; "
+        "the fields and their meaning: memphis_sumo.agents.algorithms.AgentConfig)",
     )
     p.add_argument(
         "--scenario",
@@ -114,7 +152,6 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from memphis_sumo.agents.algorithms import make_config
     from memphis_sumo.agents.train import TrainConfig, train
     from memphis_sumo.checks import check_int, check_number, check_seed
     from memphis_sumo.errors import UserError
@@ -160,7 +197,7 @@ def run(args: argparse.Namespace) -> int:
     make_env, make_vec = env_factories(args.scenario, **overrides)
     make_eval_env, _ = env_factories(args.scenario, random_spawn=True)  # the env's own limit
     config = TrainConfig(
-        agent=make_config(args.algo, args.profile),
+        agent=agent_config(args.algo, args.profile, args.agent),
         seed=args.seed,
         episodes=args.episodes,
         max_minutes=args.max_minutes,
