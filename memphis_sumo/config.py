@@ -48,6 +48,14 @@ def load_toml(path: Path) -> dict[str, Any]:
         raise UserError(f"{path}: cannot read it ({exc.strerror})") from None
 
 
+def toml_value(text: str) -> Any:
+    """A command-line value read as TOML (`1e-4`, `[32, 32]`, `true`), else the bare string."""
+    try:
+        return tomllib.loads(f"value = {text}")["value"]
+    except tomllib.TOMLDecodeError:
+        return text.strip()  # a bare word such as huber
+
+
 def save_toml(path: Path, data: Mapping[str, Any]) -> None:
     """Write a mapping (e.g. `to_dict(config)`) as TOML."""
     Path(path).write_text(tomli_w.dumps(_drop_none(data)))

@@ -87,7 +87,8 @@ def write_report(out: Path, args: argparse.Namespace, per_seed: dict[int, dict],
     lines = [
         "# Stable learning: does the greedy lap rate stay at >= 0.9 once it gets there?",
         "",
-        f"{args.algo}, tuned profile{''.join(f', {a}' for a in args.agent)}, {args.scenario or 'the campus loop (MemphisTrack-v0)'}, "
+        f"{args.algo}, {', '.join(['tuned profile', *args.agent])}, "
+        f"{args.scenario or 'the campus loop (MemphisTrack-v0)'}, "
         f"{args.max_minutes:g} min per seed, seeds {', '.join(map(str, per_seed))}; an "
         "evaluation is 20 greedy random-spawn episodes (seeds 10000+) every 5000 env steps.",
         "",

@@ -4,6 +4,10 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from memphis_sumo.agents.algorithms import AgentConfig
 
 ALGOS = ("dqn", "double-dqn", "modified-dqn", "vanilla-nn", "priority")
 # Cars simulated side by side: the track env batches them in one process (replay, observations
@@ -20,19 +24,12 @@ def max_traffic_envs() -> int:
     return 4 * (os.cpu_count() or 1)
 
 
-def agent_config(algo: str, profile: str, items: list[str]):
+def agent_config(algo: str, profile: str, items: list[str]) -> AgentConfig:
     """The profile's AgentConfig with `--agent FIELD=VALUE` overrides, checked like a config
     file (a UserError names the field and what it expected)."""
-    import sys
-
     from memphis_sumo.agents.algorithms import AgentConfig, make_config
-    from memphis_sumo.config import from_dict, to_dict
+    from memphis_sumo.config import from_dict, to_dict, toml_value
     from memphis_sumo.errors import UserError
-
-    if sys.version_info >= (3, 11):
-        import tomllib
-    else:  # pragma: no cover
-        import tomli as tomllib
 
     values = to_dict(make_config(algo, profile))
     for item in items:
@@ -42,10 +39,7 @@ def agent_config(algo: str, profile: str, items: list[str]):
             raise UserError(f"--agent {item!r}: expected FIELD=VALUE, e.g. learning_rate=1e-4")
         if field in ("algo", "profile"):
             raise UserError(f"--agent {field}: set it with --{field}")
-        try:
-            values[field] = tomllib.loads(f"value = {text}")["value"]
-        except tomllib.TOMLDecodeError:
-            values[field] = text.strip()  # a bare word such as huber
+        values[field] = toml_value(text)
     return from_dict(AgentConfig, values, where="--agent")
 
 
