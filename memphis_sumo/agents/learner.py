@@ -134,8 +134,9 @@ class Learner:
         return state
 
     def load_state_dict(self, q_network: dict[str, Any], training: dict[str, Any]) -> None:
-        self.policy_net.load_state_dict(q_network)
         self.q_net.load_state_dict(training.get("online_network", q_network))
+        if self.policy_net is not self.q_net:
+            self.policy_net.load_state_dict(q_network)
         self.target_net.load_state_dict(training["target_network"])
         self.optimizer.load_state_dict(training["optimizer"])
         self.buffer.load_state_dict(training["buffer"])
