@@ -91,15 +91,15 @@ def main() -> int:
     args = parser.parse_args()
 
     from memphis_sumo.atomic import atomic_write_bytes, atomic_write_json
-    from memphis_sumo.experiments.traffic_baselines import RULES, run_rule_baselines
+    from memphis_sumo.experiments.traffic_baselines import run_rule_baselines
 
     scenarios = args.scenario or [ROOT / "scenarios" / name for name in SCENARIOS]
     load_before = " ".join(f"{x:.2f}" for x in os.getloadavg())
     started = time.perf_counter()
     results: dict[str, Any] = {}
     for path in scenarios:
-        print(f"{path.name}: SUMO driver, {', '.join(RULES)} x {args.episodes} episodes ...")
-        summaries, _ = run_rule_baselines(path, args.episodes, args.seed, rules=RULES)
+        print(f"{path.name}: SUMO driver and the rules x {args.episodes} episodes ...")
+        summaries, _ = run_rule_baselines(path, args.episodes, args.seed)
         for summary in summaries.values():
             summary["scenario"] = _shown(path)
         name = next(iter(summaries.values()))["scenario_name"]

@@ -90,5 +90,8 @@ def test_lanes_mode_on_a_lefthand_net(lefthand_net, tmp_path):
     own_y = np.mean([lane.shape_m[:, 1].mean() for lane in lanes])
     street_y = np.mean([lane.shape_m[:, 1].mean() for lane in net.edges["B0A0"].lanes])
     assert own_y > street_y
-    s, lateral = track.circuit.project(*np.mean(lanes[0].shape_m, axis=0))
-    assert abs(lateral) < 2.0  # the centreline lies within a lane of lane 0's centre
+    # the centreline is a driving lane: lane 0, the outer one, along the middle of the edge
+    # (not the line between the two lanes, where a car would straddle them)
+    for point in _lane_points(lanes[0], keep=0.4):
+        _, lateral = track.circuit.project(*point)
+        assert abs(lateral) < 0.2

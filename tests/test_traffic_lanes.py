@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 import subprocess
 import sys
 
@@ -22,8 +23,13 @@ LANES = paths.SCENARIOS_DIR / "light_traffic_lanes.toml"
 
 @pytest.fixture(scope="module")
 def scenario():
+    """light_traffic_lanes with a short warm-up, the 'steer+speed' set (the file's is 'speed')
+    and no leader columns: the staged tests steer straight at what they test."""
     s = load_scenario(LANES)
-    return dataclasses.replace(s, traffic=dataclasses.replace(s.traffic, warmup_s=60.0))
+    traffic = dataclasses.replace(
+        s.traffic, warmup_s=60.0, action_set="steer+speed", observe_leader=False
+    )
+    return dataclasses.replace(s, traffic=traffic)
 
 
 def _env(scenario, **changes):
@@ -218,7 +224,7 @@ def test_signals_required_on_a_net_without_any(tmp_path):
 
 def test_unknown_action_set_is_one_line(tmp_path):
     bad = tmp_path / "bad.toml"
-    bad.write_text(LANES.read_text().replace('"steer+speed"', '"fly"'))
+    bad.write_text(LANES.read_text().replace('action_set = "speed"', 'action_set = "fly"'))
     r = subprocess.run(
         [sys.executable, "-m", "memphis_sumo.cli", "traffic", "--scenario", str(bad),
          "--policy", "priority"],
@@ -253,17 +259,22 @@ def test_rate_steering_moves_the_ego_in_sumo_as_in_our_kinematics(scenario):
         env.close()
 
 
-def test_the_lane_keeping_rule_laps_light_traffic():
-    """`--policy speed-aware` on light_traffic_lanes (rate steering): seed 30001 is a lap
-    without a red-light violation, under the lane's speed limit, slower than SUMO's driver."""
+@pytest.mark.parametrize("action_set", ["speed", "steer+speed"])
+def test_the_lane_keeping_rule_laps_light_traffic(action_set):
+    """`--policy speed-aware` on light_traffic_lanes, with the env's lane follower steering
+    ('speed') or the rule steering by rate ('steer+speed'): seed 30001 is a lap without a
+    red-light violation, under the lane's speed limit, slower than SUMO's driver."""
     from memphis_sumo.agents.evaluate import run_episode
     from memphis_sumo.agents.lane_rule import LaneKeepingPolicy
     from memphis_sumo.commands.traffic import speed_aware_policy
 
-    env = make_env(load_scenario(LANES))
+    s = load_scenario(LANES)
+    env = make_env(
+        dataclasses.replace(s, traffic=dataclasses.replace(s.traffic, action_set=action_set))
+    )
     try:
         policy = speed_aware_policy(env)
-        assert isinstance(policy, LaneKeepingPolicy)
+        assert isinstance(policy, LaneKeepingPolicy) and policy.steering == (action_set != "speed")
         infos = []
         episode = run_episode(policy, env, 30001, on_step=lambda e, k, info: infos.append(info))
         assert episode.lap_completed and not episode.crashed
@@ -272,3 +283,75 @@ def test_the_lane_keeping_rule_laps_light_traffic():
         assert max(speeds) <= 14.0 and 4.0 < sum(speeds) / len(speeds) < 11.7
     finally:
         env.close()
+
+
+def test_speed_action_set_keeps_the_lane(scenario):
+    """action_set 'speed': 3 actions (keep, accelerate, brake); the env steers along the
+    driving lane, so accelerating down the route stays within a lane's half-width play of the
+    centreline until the first bend, and the speed follows the actions."""
+    env = _env(scenario, action_set="speed")
+    try:
+        assert env.action_space.n == 3
+        _, info = env.reset(seed=4)
+        circuit = env.track.circuit
+        worst = 0.0
+        for _ in range(25):  # 5 s, up to ~60 m
+            _, _, terminated, truncated, info = env.step(1)
+            if terminated or truncated:
+                break
+            worst = max(worst, abs(float(circuit.project(info["x_m"], info["y_m"])[1])))
+        assert worst < 0.5, f"{worst:.2f} m off the lane centre"
+        v = info["speed_mps"]
+        *_, info = env.step(2)
+        assert info["speed_mps"] < v
+        with pytest.raises(ValueError, match="KEEP, ACCELERATE, BRAKE"):
+            env.step(3)
+    finally:
+        env.close()
+
+
+def test_the_priority_rule_cannot_drive_the_speed_set(capsys):
+    """The paper's rule only steers: on a 'speed' scenario it is a one-line error."""
+    from memphis_sumo.cli import main
+
+    assert main(["traffic", "--scenario", str(LANES), "--policy", "priority"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "'speed'" in err[0] and "speed-aware" in err[0]
+
+
+def test_the_leader_observation_is_the_gap_to_the_vehicle_ahead(scenario):
+    """observe_leader: the two last columns are the bumper-to-bumper gap to the vehicle SUMO
+    names as the ego's leader (/ leader_range_m) and its speed (/ speed_norm_mps)."""
+    env = _env(scenario, observe_leader=True)
+    try:
+        t = env.traffic
+        assert env.observation_space.shape[0] == env.metadata["obs_layout"].size + 5
+        if not _spawn_behind_a_vehicle(env, 20.0):
+            pytest.skip("no vehicle on the circuit to measure the gap to")
+        obs, *_, info = env.step(STRAIGHT + 3 * KEEP)
+        api = env.backend._api
+        vid, sumo_gap = api.vehicle.getLeader(EGO_ID, t.leader_range_m)
+        gap = sumo_gap + api.vehicle.getMinGap(EGO_ID)
+        assert 10.0 < gap < 25.0 and info["leader_gap_m"] == pytest.approx(gap, abs=1e-6)
+        assert obs[-2] == pytest.approx(gap / t.leader_range_m, abs=1e-6)
+        assert obs[-1] == pytest.approx(api.vehicle.getSpeed(vid) / t.speed_norm_mps, abs=1e-6)
+    finally:
+        env.close()
+
+
+@pytest.mark.parametrize(
+    ("changes", "expected"),
+    [
+        (
+            {"ego_route": False, "action_set": "steer", "observe_signal": False},
+            "observe_leader needs ego_route",
+        ),
+        ({"leader_range_m": 200.0}, "leader_range_m (200.0) must be <= context_radius_m"),
+    ],
+)
+def test_bad_leader_settings(changes, expected):
+    traffic = dataclasses.replace(
+        TrafficConfig(ego_route=True, observe_leader=True, context_radius_m=80.0), **changes
+    )
+    with pytest.raises(ValueError, match=re.escape(expected)):
+        traffic.validate()

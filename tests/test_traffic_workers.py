@@ -103,7 +103,9 @@ def test_a_worker_steps_exactly_as_the_env_in_process():
     import gymnasium as gym
 
     lanes = load_scenario(paths.SCENARIOS_DIR / "light_traffic_lanes.toml")
-    lanes = dataclasses.replace(lanes, traffic=dataclasses.replace(lanes.traffic, warmup_s=30.0))
+    # the agent steers too ('steer+speed'), so random actions end many short episodes
+    traffic = dataclasses.replace(lanes.traffic, warmup_s=30.0, action_set="steer+speed")
+    lanes = dataclasses.replace(lanes, traffic=traffic)
     worker = make_traffic_vector_env(lanes, 1, seed=5, random_spawn=True)
     local = gym.vector.SyncVectorEnv([lambda: factories.make_env(lanes, seed=5, random_spawn=True)])
     rng = np.random.default_rng(0)

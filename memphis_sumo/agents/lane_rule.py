@@ -1,4 +1,5 @@
-"""The speed-aware rule for "rate" steering and the 'steer+speed' action set (issue 12).
+"""The speed-aware rule for "rate" steering and the 'steer+speed' action set, or for the
+'speed' set (the env steers; the rule's speed part alone) (issue 12).
 
 Steering is pure pursuit on the rays: the lane's centre ahead is the midpoint of the two rays
 `pairs` away from the middle one (the +-20 deg pair by default), a ray that looks into an
@@ -27,7 +28,9 @@ KEEP, ACCELERATE, BRAKE = 0, 1, 2  # speed changes of the 'steer+speed' set (a =
 
 class LaneKeepingPolicy:
     """Keep the lane, slow for bends and vehicles, stop for red lights (`--policy speed-aware`
-    on a scenario with `steering = "rate"`). The observation: the rays (sensor 0 leftmost),
+    on a scenario with `steering = "rate"`, or with action_set 'speed' and `steering=False`).
+    With `leader_range_m` the observation also carries the vehicle ahead (gap / range, speed),
+    and the rule brakes for the nearer of it and what the front rays see. The observation: the rays (sensor 0 leftmost),
     speed / speed_norm_mps, signal state (0 go, 0.5 yellow, 1 red), distance / signal_range_m."""
 
     name = "speed-aware"
@@ -57,9 +60,12 @@ class LaneKeepingPolicy:
         pairs: tuple[int, ...] = (2,),
         max_decel_mps2: float = 4.5,
         accel_mps2: float = 2.6,
+        steering: bool = True,
+        leader_range_m: float | None = None,
     ) -> None:
         self.n = int(num_sensors)
-        self.obs_size = self.n + 3
+        self.leader_range_m = leader_range_m  # None: no leader columns in the observation
+        self.obs_size = self.n + 3 + (2 if leader_range_m is not None else 0)
         spacing = math.radians(sensor_spacing_deg)
         self.angles = np.array([spacing * ((self.n - 1) / 2 - i) for i in range(self.n)])
         self.ray_range_m = float(ray_range_m)
@@ -76,6 +82,7 @@ class LaneKeepingPolicy:
         self.bend_m = float(bend_m)
         self.open_m = float(open_m)
         self.pairs = tuple(int(i) for i in pairs)
+        self.steering = bool(steering)
         self.level = 0
         self.residual = 0.0
 
@@ -97,8 +104,9 @@ class LaneKeepingPolicy:
         return max(float(np.mean(xs)), 0.5), float(np.mean(ys))
 
     def act(self, obs: np.ndarray) -> np.ndarray:
-        """Actions 0..8 (steer + 3 * change), one per row of `obs` (one car: the level it
-        counts is that car's)."""
+        """Actions, one per row of `obs` (one car: the level it counts is that car's): 0..8
+        (steer + 3 * change), or with `steering=False` (the 'speed' set, the env steers)
+        the change 0..2 alone."""
         rows = np.asarray(obs, dtype=np.float64).reshape(-1, self.obs_size)
         return np.array([self._act_one(r) for r in rows], dtype=np.int64)
 
@@ -106,9 +114,12 @@ class LaneKeepingPolicy:
         n = self.n
         d = row[:n] * self.ray_range_m
         v = float(row[n]) * self.speed_norm_mps
-        stop_state, sig_d = float(row[n + 1]), float(row[n + 2]) * self.signal_range_m
-        x, y = self.target(d)
         mid = float(d[(n - 1) // 2 : n // 2 + 1].min())
+        if self.leader_range_m is not None:  # the vehicle ahead on the route, round bends too
+            mid = min(mid, float(row[n + 3]) * self.leader_range_m)
+        if not self.steering:
+            return self._speed_change(mid, v, row, turn=0.0)
+        x, y = self.target(d)
         gain = self.gain * max(1.0, self.bend_m / max(mid, 0.5))  # a wall ahead: a bend
         wanted = gain * max(v, self.min_mps) * 2.0 * y / (x * x + y * y)  # [rad/s]
         exact = max(-1.0, min(1.0, wanted / self.yaw_rate)) * self.levels
@@ -119,8 +130,15 @@ class LaneKeepingPolicy:
         elif goal < self.level:
             steer, self.level = RIGHT, self.level - 1
         self.residual = max(-1.0, min(1.0, self.residual + exact - self.level))
+        return steer + 3 * self._speed_change(mid, v, row, turn=abs(exact))
+
+    def _speed_change(self, mid: float, v: float, row: np.ndarray, turn: float) -> int:
+        """KEEP, ACCELERATE or BRAKE toward the speed allowed by what is ahead at `mid` metres,
+        the wanted turn (in steering levels) and the next signal."""
+        n = self.n
+        stop_state, sig_d = float(row[n + 1]), float(row[n + 2]) * self.signal_range_m
         allowed = min(self.cruise_mps, math.sqrt(2.0 * self.decel * max(mid - self.gap_m, 0.0)))
-        if abs(exact) >= 1.0:
+        if turn >= 1.0:
             allowed = min(allowed, self.turn_mps)
         if mid > self.creep_gap_m:  # creep on: a bend's wall ahead is no reason to stop
             allowed = max(allowed, self.min_mps)
@@ -129,7 +147,7 @@ class LaneKeepingPolicy:
             room = max(sig_d - self.stop_line_m, 0.0)
             allowed = min(allowed, math.sqrt(2.0 * self.decel * room))
         if v > allowed:
-            return steer + 3 * BRAKE
+            return BRAKE
         if v + self.accel * self.dt <= allowed:
-            return steer + 3 * ACCELERATE
-        return steer + 3 * KEEP
+            return ACCELERATE
+        return KEEP

@@ -130,8 +130,8 @@ def check_rule_fits(scenario, path: Path) -> None:
     from memphis_sumo.errors import UserError
 
     t = scenario.traffic if scenario.has_traffic else None
-    if t is None or not (t.action_set == "steer+speed" and t.observe_speed and t.observe_signal):
+    if t is None or not (t.speed_control and t.observe_speed and t.observe_signal):
         raise UserError(
-            f"{path}: --rule-scenario: expected SUMO traffic with action_set = 'steer+speed', "
-            "observe_speed = true and observe_signal = true"
+            f"{path}: --rule-scenario: expected SUMO traffic with action_set = 'steer+speed' "
+            "or 'speed', observe_speed = true and observe_signal = true"
         )

@@ -33,8 +33,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--policy",
         choices=("priority", "speed-aware"),
         help="a rule-based policy instead of a model: 'priority' (the paper's priority rule, "
-        "steering only) or 'speed-aware' (the rule braking for a vehicle or a red light "
-        "ahead; needs action_set 'steer+speed', observe_speed and observe_signal)",
+        "steering only; not with action_set 'speed', where the env steers) or 'speed-aware' "
+        "(the rule braking for a vehicle, a bend or a red light ahead; needs action_set "
+        "'steer+speed' or 'speed', observe_speed and observe_signal)",
     )
     p.add_argument(
         "--backend",
@@ -77,17 +78,13 @@ def speed_aware_policy(env):
 
 def load_agent(model: Path | None, policy: str | None, obs_size: int, n_actions: int, env=None):
     """The acting policy: a checkpoint's greedy policy, checked against the env's sizes, or
-    a rule (the priority rule steers at the kept speed: actions 0..2 in every action set)."""
+    a rule by name (`experiments.traffic_baselines.rule_policy`)."""
     from memphis_sumo.errors import UserError
 
     if model is None:
-        from memphis_sumo.agents.priority import PriorityPolicy
+        from memphis_sumo.experiments.traffic_baselines import rule_policy
 
-        if policy == "speed-aware":
-            return speed_aware_policy(env)
-        if policy != "priority":  # pragma: no cover - argparse choices
-            raise UserError(f"--policy: expected 'priority' or 'speed-aware', got {policy!r}")
-        return PriorityPolicy(env.config.obs_layout if env is not None else obs_size)
+        return rule_policy(policy, env)
     from memphis_sumo.agents.checkpoint import load_policy
 
     agent = load_policy(model, obs_size=obs_size)

@@ -51,9 +51,11 @@ class PurePursuit:
         yaw_rate_deg_s: float,
         lookahead_m: float | None = None,
         steer_levels: int = 0,
+        smooth_m: float | None = None,
     ) -> None:
         """`steer_levels` 0: the paper's steering; n > 0: "rate" steering with n levels a side.
-        `lookahead_m` None: 6 m for the paper's steering, RATE_LOOKAHEAD_M for "rate"."""
+        `lookahead_m` None: 6 m for the paper's steering, RATE_LOOKAHEAD_M for "rate".
+        `smooth_m` None: SMOOTH_M for "rate" steering, the raw centreline for the paper's."""
         self.circuit = circuit
         self.speed_mps = float(speed_mps)
         self.yaw_rate = math.radians(yaw_rate_deg_s)
@@ -61,7 +63,9 @@ class PurePursuit:
         if lookahead_m is None:
             lookahead_m = RATE_LOOKAHEAD_M if self.steer_levels > 0 else 6.0
         self.lookahead_m = float(lookahead_m)
-        self.path = smoothed(circuit, SMOOTH_M if self.steer_levels > 0 else 0.0)
+        if smooth_m is None:
+            smooth_m = SMOOTH_M if self.steer_levels > 0 else 0.0
+        self.path = smoothed(circuit, smooth_m)
         self._cx = np.ascontiguousarray(self.path.centreline_m[:, 0], dtype=np.float64)
         self._cy = np.ascontiguousarray(self.path.centreline_m[:, 1], dtype=np.float64)
         self._s = np.ascontiguousarray(self.path.s_m, dtype=np.float64)

@@ -8,6 +8,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Literal
 
+ACTION_SETS = ("steer", "steer+speed", "speed")
+
 
 @dataclass(frozen=True)
 class TrafficConfig:
@@ -35,14 +37,22 @@ class TrafficConfig:
     # a = steer + 3 * change with steer a % 3 as in 'steer' and change a // 3 in
     # (0 keep, 1 accelerate, 2 brake) by the ego vType's accel/decel; speed in [0, min(vType
     # max speed, lane limit)] (needs ego_route); the yaw rate stays yaw_rate_deg_s, so the
-    # turning radius grows with speed (tighter when slower), shrinking to 0 below 2 m/s
-    action_set: Literal["steer", "steer+speed"] = "steer"
+    # turning radius grows with speed (tighter when slower), shrinking to 0 below 2 m/s.
+    # 'speed': the 3 speed changes alone (0 keep, 1 accelerate, 2 brake); the env steers along
+    # the route's lane centreline itself (pure pursuit, the same yaw-rate limit), as Flow's RL
+    # vehicles and HighwayEnv's meta-actions leave lane keeping to a controller (needs ego_route)
+    action_set: Literal["steer", "steer+speed", "speed"] = "steer"
     observe_speed: bool = False  # append speed / speed_norm_mps to the observation
     speed_norm_mps: float = 20.0  # [m/s]
     # append the next signal on the route: its state (0 green/none, 0.5 yellow, 1 red) and
     # the distance to its stop line / signal_range_m (1 beyond it or none); needs ego_route
     observe_signal: bool = False
     signal_range_m: float = 100.0  # [m]
+    # append the vehicle ahead on the route (a car's radar: SUMO's leader within
+    # leader_range_m): its bumper-to-bumper gap / leader_range_m (1 for none) and its speed /
+    # speed_norm_mps (0 for none); needs ego_route
+    observe_leader: bool = False
+    leader_range_m: float = 60.0  # [m], at most context_radius_m (the leader's speed is read there)
     end_on_red: bool = False  # a red-light violation terminates the episode
     # reward: None keeps the track env's (+reward_step per step, reward_crash on collision);
     # a number pays this per metre of progress along the route (standing still earns 0)
@@ -72,25 +82,37 @@ class TrafficConfig:
             raise ValueError(f"max_steps must be >= 1, got {self.max_steps}")
         if self.duration_s is not None and self.duration_s <= self.warmup_s:
             raise ValueError("duration_s must exceed warmup_s")
-        if self.action_set not in ("steer", "steer+speed"):
+        if self.action_set not in ACTION_SETS:
             raise ValueError(
-                f"action_set: expected 'steer' or 'steer+speed', got {self.action_set!r}"
+                f"action_set: expected one of {', '.join(map(repr, ACTION_SETS))}, "
+                f"got {self.action_set!r}"
             )
         if self.action_set != "steer" and self.speed_actions:
             raise ValueError("give either speed_actions = true or action_set, not both")
         needs_route = {
-            "action_set = 'steer+speed'": self.action_set == "steer+speed",
+            f"action_set = {self.action_set!r}": self.action_set != "steer",
             "observe_signal": self.observe_signal,
+            "observe_leader": self.observe_leader,
             "end_on_red": self.end_on_red,
         }
         for what, on in needs_route.items():
             if on and not self.ego_route:
                 raise ValueError(f"{what} needs ego_route = true (the ego on its SUMO route)")
-        for name in ("speed_norm_mps", "signal_range_m"):
+        if self.leader_range_m > self.context_radius_m:
+            raise ValueError(
+                f"leader_range_m ({self.leader_range_m}) must be <= context_radius_m "
+                f"({self.context_radius_m})"
+            )
+        for name in ("speed_norm_mps", "signal_range_m", "leader_range_m"):
             if getattr(self, name) <= 0:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
         if self.timeout_s is not None and self.timeout_s <= 0:
             raise ValueError(f"timeout_s must be > 0, got {self.timeout_s}")
+
+    @property
+    def speed_control(self) -> bool:
+        """Whether the agent sets the ego's speed (the 'steer+speed' and 'speed' sets)."""
+        return self.action_set in ("steer+speed", "speed")
 
     @property
     def signals_required(self) -> bool:

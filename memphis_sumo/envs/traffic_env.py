@@ -21,7 +21,8 @@ from typing import Any
 import numpy as np
 from gymnasium import spaces
 
-from memphis_sumo.envs.actions import N_ACTIONS, STRAIGHT
+from memphis_sumo.envs.actions import LEFT, N_ACTIONS, RIGHT, STRAIGHT
+from memphis_sumo.envs.pure_pursuit import PurePursuit
 from memphis_sumo.envs.track_env import MemphisTrackEnv, TrackEnvConfig, resolve_config
 from memphis_sumo.envs.traffic_config import TrafficConfig
 from memphis_sumo.errors import UserError
@@ -47,8 +48,14 @@ EGO_ID = "ego"
 FASTER = 3  # speed-action set only: accelerate by speed_delta_mps, keep the heading
 SLOWER = 4  # speed-action set only: brake by speed_delta_mps, keep the heading
 SPEED_ACTION_NAMES = ("LEFT", "RIGHT", "STRAIGHT", "FASTER", "SLOWER")
-KEEP, ACCELERATE, BRAKE = 0, 1, 2  # speed changes of the 'steer+speed' action set
+KEEP, ACCELERATE, BRAKE = 0, 1, 2  # speed changes of the 'steer+speed' and 'speed' sets
+SPEED_CHANGE_NAMES = ("KEEP", "ACCELERATE", "BRAKE")
 STEER_SPEED_ACTIONS = 9  # a = steer + 3 * change
+# the 'speed' set's lane follower: pure pursuit on the route's lane centreline, smoothed over
+# LANE_SMOOTH_M, aiming LANE_LOOKAHEAD_M + LANE_LOOKAHEAD_S * speed ahead (farther when faster)
+LANE_SMOOTH_M = 2.0
+LANE_LOOKAHEAD_M = 2.0
+LANE_LOOKAHEAD_S = 0.3
 SIGNAL_STOP = {"r": 1.0, "R": 1.0, "y": 0.5, "Y": 0.5, "u": 0.5}  # the rest: go / no signal
 FULL_TURN_SPEED_MPS = 2.0  # below this speed the yaw rate shrinks with it (speed control)
 ROUTE_LAPS = 2  # laps of the ego's route ahead; one more is added as each lap is done
@@ -114,11 +121,24 @@ class MemphisTrafficEnv(MemphisTrackEnv):
         self.backend = Backend(traffic.backend, gui=traffic.gui)
         if traffic.speed_actions:
             self.action_space = spaces.Discrete(len(SPEED_ACTION_NAMES))
-        self._speed_control = traffic.action_set == "steer+speed"
-        if self._speed_control:
+        self._speed_control = traffic.speed_control
+        self._lane_follower: PurePursuit | None = None
+        if traffic.action_set == "steer+speed":
             self.action_space = spaces.Discrete(STEER_SPEED_ACTIONS)
+        elif traffic.action_set == "speed":  # the env steers: the paper's signed yaw steps
+            self.action_space = spaces.Discrete(len(SPEED_CHANGE_NAMES))
+            self._lane_follower = PurePursuit(
+                self.track.circuit, config.speed_mps, config.yaw_rate_deg_s,
+                smooth_m=LANE_SMOOTH_M,
+            )  # fmt: skip
+            self.world.kernel_params[batch.P_STEER_LEVELS] = 0
         base = config.obs_layout.size
-        n_obs = base + int(traffic.observe_speed) + 2 * int(traffic.observe_signal)
+        n_obs = (
+            base
+            + int(traffic.observe_speed)
+            + 2 * int(traffic.observe_signal)
+            + 2 * int(traffic.observe_leader)
+        )
         if n_obs != base:
             self.observation_space = spaces.Box(0.0, 1.0, (n_obs,), dtype=np.float32)
         if traffic.signals_required and not net_has_signals(self.net_file):
@@ -133,6 +153,7 @@ class MemphisTrafficEnv(MemphisTrackEnv):
         self._speed_limit_mps: float | None = None  # the lane's, for the ego (route mode)
         self._edge_s: np.ndarray | None = None  # where each circuit edge starts on it [m]
         self._signal: tuple | None = None  # next signal: (tls id, link, distance m, state)
+        self._leader: tuple[float, float] | None = None  # vehicle ahead: (gap m, speed m/s)
         self._violation = False
         self.red_light_violations = 0
         self._ttc_s = math.inf
@@ -215,7 +236,10 @@ class MemphisTrafficEnv(MemphisTrackEnv):
         self.world.kernel_params[batch.P_STEP_PX] = self._base_step_px
         self.world.kernel_params[batch.P_YAW_STEP_RAD] = self._yaw_step_rad
         self._change = KEEP
+        if self._lane_follower is not None:
+            self._lane_follower.reset()
         self._signal = None
+        self._leader = None
         self._violation = False
         self.red_light_violations = 0
         self._ttc_s = math.inf
@@ -343,6 +367,11 @@ class MemphisTrafficEnv(MemphisTrackEnv):
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         a = int(action)
+        if self._lane_follower is not None:
+            if not 0 <= a < len(SPEED_CHANGE_NAMES):
+                raise ValueError(f"action: expected 0..2 (KEEP, ACCELERATE, BRAKE), got {a}")
+            self._change = a
+            return super().step(STRAIGHT)  # _simulate replaces it by the lane follower's
         if self._speed_control:
             if not 0 <= a < STEER_SPEED_ACTIONS:
                 raise ValueError(
@@ -381,6 +410,8 @@ class MemphisTrafficEnv(MemphisTrackEnv):
         w = self.world
         if self._speed_control:
             self._apply_speed_change()
+        if self._lane_follower is not None:
+            action = self._follow_lane()
         if self._sumo_error is None:
             s = w.state[0].tolist()  # Python floats: the pure-Python `advance` below is then
             p = w.kernel_params  # cheaper than a numba dispatch for one car
@@ -403,6 +434,8 @@ class MemphisTrafficEnv(MemphisTrackEnv):
                 self._read_traffic(context)
                 if self._route_mode:
                     self._read_ego_state(context)
+                if self.traffic.observe_leader:
+                    self._read_leader(context)
                 if self.traffic.sumo_collisions:
                     self._sumo_colliding = be.colliding_ids()
                 departed, arrived, teleports = be.step_counts()
@@ -439,6 +472,28 @@ class MemphisTrafficEnv(MemphisTrackEnv):
         p[batch.P_STEP_PX] = v * dt / self._m_per_px
         p[batch.P_YAW_STEP_RAD] = self._yaw_step_rad * min(1.0, v / FULL_TURN_SPEED_MPS)
 
+    def _follow_lane(self) -> int:
+        """The 'speed' set's steering for this step: pure pursuit's yaw change toward the lane
+        centreline ahead, capped by the car's yaw rate at this speed, as LEFT / RIGHT with the
+        step's yaw change set to it (STRAIGHT when none)."""
+        w, follower = self.world, self._lane_follower
+        x, y, h = w.state[0, batch.X], w.state[0, batch.Y], w.state[0, batch.H]
+        v = self.speed_mps
+        follower.speed_mps = v
+        follower.lookahead_m = LANE_LOOKAHEAD_M + LANE_LOOKAHEAD_S * v
+        turn = (
+            follower.wanted_yaw_rate(
+                self._x_min_m + float(x) * self._m_per_px,
+                self._y_max_m - float(y) * self._m_per_px,
+                float(h),
+            )
+            * self.config.dt_s
+        )
+        cap = float(w.kernel_params[batch.P_YAW_STEP_RAD])  # the car's, at this speed
+        turn = min(max(turn, -cap), cap)
+        w.kernel_params[batch.P_YAW_STEP_RAD] = abs(turn)
+        return LEFT if turn > 0.0 else RIGHT if turn < 0.0 else STRAIGHT
+
     def _read_ego_state(self, context: dict[str, dict[int, Any]]) -> None:
         """The routed ego's next signal (a red one passed this step is a violation) and its
         lane's speed limit."""
@@ -460,10 +515,19 @@ class MemphisTrafficEnv(MemphisTrackEnv):
                 self.red_light_violations += 1
         self._signal = first
 
+    def _read_leader(self, context: dict[str, dict[int, Any]]) -> None:
+        """The vehicle ahead on the route (SUMO's leader) and its speed from the context."""
+        found = self.backend.leader(EGO_ID, self.traffic.leader_range_m)
+        if found is None:
+            self._leader = None
+            return
+        vid, gap_m = found
+        self._leader = (gap_m, float(context.get(vid, {}).get(VAR_SPEED, 0.0)))
+
     def _observe(self) -> np.ndarray:
         obs = self.world.obs[0]
         t = self.traffic
-        if not (t.observe_speed or t.observe_signal):
+        if not (t.observe_speed or t.observe_signal or t.observe_leader):
             return obs.copy()
         extra = []
         if t.observe_speed:
@@ -474,6 +538,15 @@ class MemphisTrafficEnv(MemphisTrackEnv):
                 extra += [SIGNAL_STOP.get(sig[3], 0.0), max(sig[2], 0.0) / t.signal_range_m]
             else:
                 extra += [0.0, 1.0]
+        if t.observe_leader:
+            lead = self._leader
+            if lead is None:
+                extra += [1.0, 0.0]
+            else:
+                extra += [
+                    min(max(lead[0], 0.0) / t.leader_range_m, 1.0),
+                    min(lead[1] / t.speed_norm_mps, 1.0),
+                ]
         return np.concatenate([obs, np.asarray(extra, dtype=np.float32)])
 
     def _reward(self) -> float:
@@ -570,6 +643,7 @@ class MemphisTrafficEnv(MemphisTrackEnv):
             red_light_violations=self.red_light_violations,
             signal_state=self._signal[3] if self._signal is not None else None,
             signal_distance_m=self._signal[2] if self._signal is not None else math.inf,
+            leader_gap_m=self._leader[0] if self._leader is not None else math.inf,
             speed_limit_mps=self._speed_limit_mps,
             ttc_s=self._ttc_s,
             sumo_colliding=self._sumo_colliding,

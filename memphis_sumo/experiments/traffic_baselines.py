@@ -22,20 +22,27 @@ def speed_aware_policy(env: Any) -> Any:
     from memphis_sumo.agents.priority import SpeedAwarePriorityPolicy
 
     t, c = env.traffic, env.config
-    if not (t.action_set == "steer+speed" and t.observe_speed and t.observe_signal):
+    if not (t.speed_control and t.observe_speed and t.observe_signal):
         raise UserError(
-            "--policy speed-aware: the scenario's [traffic] needs action_set = 'steer+speed', "
-            "observe_speed = true and observe_signal = true"
+            "--policy speed-aware: the scenario's [traffic] needs action_set = 'steer+speed' "
+            "or 'speed', observe_speed = true and observe_signal = true"
         )
     ray_range_m = c.max_range_px * env.world.m_per_px
-    if c.steering == "rate":  # the lane-keeping rule (agents/lane_rule.py)
+    if c.steering == "rate" or t.action_set == "speed":  # the lane rule (agents/lane_rule.py)
         from memphis_sumo.agents.lane_rule import LaneKeepingPolicy
 
         rule = LaneKeepingPolicy(
             c.num_sensors, c.sensor_spacing_deg, ray_range_m, t.speed_norm_mps,
             t.signal_range_m, c.yaw_rate_deg_s, c.steer_levels, c.dt_s,
+            steering=t.action_set != "speed",
+            leader_range_m=t.leader_range_m if t.observe_leader else None,
         )  # fmt: skip
     else:
+        if t.observe_leader:
+            raise UserError(
+                "--policy speed-aware: with observe_leader the rule needs [env] steering = "
+                "'rate' or action_set = 'speed'"
+            )
         rule = SpeedAwarePriorityPolicy(
             c.num_sensors, ray_range_m, t.speed_norm_mps, t.signal_range_m
         )
@@ -63,14 +70,24 @@ class RaysAndTraffic:
         return self.policy.act(kept)
 
 
+def rules_for(env: Any) -> tuple[str, ...]:
+    """The rules that can drive `env`: the priority rule steers, so not the 'speed' set."""
+    return ("speed-aware",) if env.traffic.action_set == "speed" else RULES
+
+
 def rule_policy(name: str, env: Any) -> Any:
     """A rule by name for `env`: 'speed-aware' or 'priority' (steering only, at the kept
-    speed: actions 0..2 exist in every action set)."""
+    speed: actions 0..2 steer in the 'steer' and 'steer+speed' sets)."""
     from memphis_sumo.agents.priority import PriorityPolicy
 
     if name == "speed-aware":
         return speed_aware_policy(env)
     if name == "priority":
+        if env.traffic.action_set == "speed":
+            raise UserError(
+                "--policy priority: the priority rule steers, and the scenario's action_set "
+                "'speed' leaves steering to the env (use 'speed-aware')"
+            )
         return PriorityPolicy(env.config.obs_layout)
     raise UserError(f"policy: expected one of {', '.join(RULES)}, got {name!r}")
 
@@ -87,14 +104,15 @@ def run_rule_baselines(
     episodes: int,
     seed: int,
     *,
-    rules: tuple[str, ...] = RULES,
+    rules: tuple[str, ...] | None = None,
     driver: list[Any] | None = None,
     videos: dict[str, Path] | None = None,
     progress_bar: bool = True,
 ) -> tuple[dict[str, dict[str, Any]], list[Any]]:
     """Each rule's summary (with the SUMO driver's laps as the anchor) on `scenario_path`,
     episodes reset with `seed + k`; `driver` reuses laps already driven in the same traffic
-    (same net, routes, warm-up and seeds), else they are driven here. `videos` maps a rule to
+    (same net, routes, warm-up and seeds), else they are driven here. `rules` None: those
+    that can drive the scenario (`rules_for`). `videos` maps a rule to
     a GIF of its first episode. Returns the summaries by rule and the driver's laps."""
     from memphis_sumo.experiments.traffic_runs import run_traffic_episodes, summarise_traffic
     from memphis_sumo.scenario import load_scenario, make_env
@@ -109,7 +127,7 @@ def run_rule_baselines(
         backend = env.traffic.backend
         if driver is None:
             driver = sumo_driver_laps(env, episodes, seed)
-        for name in rules:
+        for name in rules if rules is not None else rules_for(env):
             runs, rate = run_traffic_episodes(
                 rule_policy(name, env), env, episodes, seed, video=videos.get(name),
                 progress_bar=progress_bar,

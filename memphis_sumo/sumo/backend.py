@@ -398,6 +398,16 @@ class Backend:
             signals = tuple(self._api.vehicle.getNextTLS(vehicle_id))
         return signals, r.get(VAR_ALLOWED_SPEED), int(r.get(VAR_ROUTE_INDEX, 0))
 
+    def leader(self, vehicle_id: str, range_m: float) -> tuple[str, float] | None:
+        """The vehicle ahead on `vehicle_id`'s lanes within `range_m` (SUMO's getLeader, which
+        follows the route across junctions): (id, gap m from front bumper to its back), or
+        None. SUMO's gap leaves out the follower's minGap; it is added back here."""
+        with self._guard(f"leader of {vehicle_id}"):
+            found = self._api.vehicle.getLeader(vehicle_id, float(range_m))
+            if not found or not found[0]:
+                return None
+            return str(found[0]), float(found[1]) + self._api.vehicle.getMinGap(vehicle_id)
+
     def extend_route(self, vehicle_id: str, lap_edges: int) -> None:
         """Append the first `lap_edges` edges of the route again (one more lap of a looping
         route) and drop the edges already driven, keeping getNextTLS's look-ahead short."""

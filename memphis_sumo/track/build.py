@@ -214,10 +214,11 @@ def track_cache_key(
         "m_per_px": config.m_per_px,
         "margin_m": config.margin_m,
     }
-    if config.mode == "lanes":  # lanes tracks drawn before the turn margin are made again
-        from memphis_sumo.track.lanes import TURN_MARGIN_M
+    if config.mode == "lanes":  # lanes tracks drawn before these changes are made again
+        from memphis_sumo.track.lanes import CENTRELINE_VERSION, TURN_MARGIN_M
 
         payload["turn_margin_m"] = TURN_MARGIN_M
+        payload["centreline"] = CENTRELINE_VERSION
     return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()
 
 

@@ -3,8 +3,9 @@
 The drivable area is the passenger lanes of the circuit's edges in its direction of travel
 (lane changes among them allowed) plus the internal lanes (junction connections) of the turns
 the circuit takes; the opposite-direction lanes and the rest of each junction stay off-road.
-The circuit's centreline runs along the centre of the same-direction lanes and through the
-internal lane of each turn. Because lanes are chosen by edge (each SUMO edge carries one
+The circuit's centreline is a driving lane: the outermost lane that continues on the route,
+changing lanes along an edge where the next turn leaves from another, and through the internal
+lane of each turn. Because lanes are chosen by edge (each SUMO edge carries one
 direction), this follows the net's side of the road, right-hand or netconvert `--lefthand`.
 """
 
@@ -15,9 +16,13 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from memphis_sumo.track.circuit import Circuit, offset_polyline
-from memphis_sumo.track.netdata import Lane, NetData
+from memphis_sumo.track.circuit import Circuit
+from memphis_sumo.track.netdata import Connection, Lane, NetData
 from memphis_sumo.track.raster import internal_lanes_between
+
+# The centreline's version in the track cache key (lanes tracks with an older one are made
+# again): 2 follows one driving lane, 1 ran between the same-direction lanes.
+CENTRELINE_VERSION = 2
 
 # The internal lanes of the turns are drawn this much wider on each side: a 3.2 m lane on a
 # right turn's ~5 m radius leaves the 4.5 x 1.8 m car (turning about its centre) ~0.5 m of play
@@ -56,62 +61,84 @@ def lane_parts(net: NetData, edges: Sequence[str]) -> tuple[list[Lane], list[np.
     return lanes, outlines
 
 
-def _centre_of_lanes(lanes: Sequence[Lane]) -> np.ndarray:
-    """The centre line of parallel same-direction lanes (lane 0 alone when it is one)."""
-    if len(lanes) == 1:
-        return lanes[0].shape_m
-    first, last = lanes[0].shape_m, lanes[-1].shape_m
-    if len(first) == len(last):
-        return 0.5 * (first + last)
-    # lane 0 offset toward the last lane, by half the total width less half its own; the side
-    # (left on right-hand nets, right on left-hand ones) is read from the geometry
-    d = first[-1] - first[0]
-    towards = last.mean(axis=0) - first.mean(axis=0)
-    side = 1.0 if d[0] * towards[1] - d[1] * towards[0] > 0 else -1.0
-    offset = (sum(lane.width_m for lane in lanes) - lanes[0].width_m) / 2.0
-    return offset_polyline(first, side * offset)
+def _turn_connections(net: NetData, a: str, b: str) -> list[Connection]:
+    """The connections from a passenger lane of edge a to one of edge b, by from_lane."""
+    ea, eb = net.edges[a], net.edges[b]
+    return sorted(
+        (
+            c
+            for c in net.connections
+            if c.from_edge == a and c.to_edge == b
+            and ea.lanes[c.from_lane].passenger and eb.lanes[c.to_lane].passenger
+        ),
+        key=lambda c: (c.from_lane, c.to_lane),
+    )  # fmt: skip
 
 
-def lane_centreline(net: NetData, edges: Sequence[str]) -> np.ndarray:
-    """The centreline (M, 2) of the lanes corridor: each edge's same-direction lanes' centre,
-    then the middle internal lane of the turn onto the next edge."""
-    pieces = []
-    for i, a in enumerate(edges):
-        b = edges[(i + 1) % len(edges)]
-        own = [lane for lane in net.edges[a].lanes if lane.passenger] or list(net.edges[a].lanes)
-        pieces.append(_centre_of_lanes(own))
-        pieces.extend(_turn_shape(net, a, b))
-    return np.vstack(pieces)
-
-
-def _turn_shape(net: NetData, a: str, b: str) -> list[np.ndarray]:
-    """The shapes of the via chain (internal lanes, in driving order) of the middle one of
-    the connections from edge a to edge b; empty without internal lanes."""
-    conns = sorted(
-        (c for c in net.connections if c.from_edge == a and c.to_edge == b and c.via),
-        key=lambda c: c.from_lane,
-    )
-    if not conns:
-        return []
-    shapes = []
-    via = conns[len(conns) // 2].via
+def _via_chain(net: NetData, first_via: str, b: str) -> list[np.ndarray]:
+    """The shapes of a connection's internal lanes in driving order (a split via chain is
+    followed to the edge b); empty without internal lanes."""
+    shapes: list[np.ndarray] = []
+    via = first_via
     for _ in range(8):  # a via chain is a few internal lanes long
+        if not via:
+            break
         try:
             shapes.append(net.lane(via).shape_m)
         except (KeyError, IndexError, ValueError):
             break
         internal_edge = via.rpartition("_")[0]
         via = next(
-            (
-                c.via
-                for c in net.connections
-                if c.from_edge == internal_edge and c.to_edge == b and c.via
-            ),
+            (c.via for c in net.connections if c.from_edge == internal_edge and c.to_edge == b),
             "",
         )
-        if not via:
-            break
     return shapes
+
+
+def _lane_change(entry: np.ndarray, exit_: np.ndarray) -> np.ndarray:
+    """Along one edge from the lane shape `entry` to the parallel lane shape `exit_`: both
+    resampled by arc-length fraction, moving over (smoothstep) across the edge's middle half."""
+
+    def resample(shape: np.ndarray, t: np.ndarray) -> np.ndarray:
+        s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(shape, axis=0).T))])
+        return np.stack([np.interp(t * s[-1], s, shape[:, i]) for i in (0, 1)], axis=1)
+
+    t = np.linspace(0.0, 1.0, 41)
+    u = np.clip((t - 0.25) / 0.5, 0.0, 1.0)
+    w = (u * u * (3.0 - 2.0 * u))[:, None]
+    return (1.0 - w) * resample(entry, t) + w * resample(exit_, t)
+
+
+def lane_centreline(net: NetData, edges: Sequence[str]) -> np.ndarray:
+    """The centreline (M, 2) of the lanes corridor: the ego's driving lane. On each edge that is
+    the outermost passenger lane (lowest index: the right one on right-hand nets) that turns
+    onto the next edge, reached by a lane change across the edge's middle from the lane the
+    previous turn arrives on; then that turn's internal lanes. A car following it keeps a lane
+    (never straddles two), as a driver does."""
+    n = len(edges)
+    conns = [_turn_connections(net, a, edges[(i + 1) % n]) for i, a in enumerate(edges)]
+    own = [
+        [lane for lane in net.edges[a].lanes if lane.passenger] or list(net.edges[a].lanes)
+        for a in edges
+    ]
+    exit_lane = [c[0].from_lane if c else own[i][0].index for i, c in enumerate(conns)]
+    turn = []  # per edge, the connection taken onto the next one (None: no connection)
+    for i, c in enumerate(conns):
+        from_exit = [x for x in c if x.from_lane == exit_lane[i]]
+        target = exit_lane[(i + 1) % n]
+        turn.append(min(from_exit, key=lambda x: abs(x.to_lane - target)) if from_exit else None)
+    pieces = []
+    for i, a in enumerate(edges):
+        arriving = turn[i - 1]
+        entry = arriving.to_lane if arriving is not None else exit_lane[i]
+        lanes = net.edges[a].lanes
+        if entry == exit_lane[i]:
+            pieces.append(lanes[entry].shape_m)
+        else:
+            pieces.append(_lane_change(lanes[entry].shape_m, lanes[exit_lane[i]].shape_m))
+        if turn[i] is not None:
+            pieces.extend(_via_chain(net, turn[i].via, edges[(i + 1) % n]))
+    return np.vstack(pieces)
 
 
 def lane_track_parts(
