@@ -9,7 +9,7 @@ user's run; a seed whose run directory already holds a finished run is reused). 
 scenario the table of every seed's model, the rule and the driver, and the issue's goals
 checked per seed.
 
-    python scripts/traffic_learning.py [--seeds 3] [--minutes 20] [--episodes 20]
+    python scripts/traffic_learning.py [--seeds 3] [--minutes 10] [--episodes 20]
         [--runs runs/traffic-learning] [--out docs/results/traffic/learned]
 """
 
@@ -124,12 +124,30 @@ def _speed_ratio(summary: dict[str, Any]) -> float | None:
     return summary["mean_speed_mps"] / anchor if anchor else None
 
 
-def goal_checks(name: str, model: dict[str, Any], rule: dict[str, Any]) -> dict[str, bool]:
-    """The issue's goals for one model on one scenario, and whether it beats the rule on
-    every metric (laps, vehicle and road collisions per km, violations, speed, lap time)."""
+def worse_than_rule(model: dict[str, Any], rule: dict[str, Any]) -> list[str]:
+    """The metrics on which `model` does worse than the rule: laps, vehicle and road
+    collisions per km, red-light violations, mean speed, lap time, minimum time to collision."""
+    higher = ("lap_completion_rate", "mean_speed_mps", "min_ttc_s")
+    lower = ("collisions_vehicle_per_km", "collisions_road_per_km", "red_light_violations",
+             "mean_lap_time_s")  # fmt: skip
+    worse = []
+    for key in higher + lower:
+        m, r = model.get(key), rule.get(key)
+        if m is None or r is None:
+            if key == "mean_lap_time_s" and m is None and r is not None:
+                worse.append(key)  # no lap at all against the rule's laps
+            continue
+        if (m < r) if key in higher else (m > r):
+            worse.append(key)
+    return worse
+
+
+def goal_checks(name: str, model: dict[str, Any], rule: dict[str, Any]) -> dict[str, Any]:
+    """The issue's goals for one model on one scenario, and the metrics on which it does
+    worse than the speed-aware rule (the goal: none)."""
     laps, per_km, red, speed = GOALS.get(name, (0.9, 0.05, 0, 0.6))
     ratio = _speed_ratio(model)
-    checks = {
+    checks: dict[str, Any] = {
         f"laps >= {laps:.0%}": model["lap_completion_rate"] >= laps,
         f"vehicle collisions / km <= {per_km}": (model["collisions_vehicle_per_km"] or 0.0)
         <= per_km,
@@ -137,17 +155,14 @@ def goal_checks(name: str, model: dict[str, Any], rule: dict[str, Any]) -> dict[
     }
     if red is not None:
         checks[f"red-light violations <= {red}"] = model["red_light_violations"] <= red
-    lap_time, rule_lap = model["mean_lap_time_s"], rule["mean_lap_time_s"]
-    checks["beats the speed-aware rule on every metric"] = (
-        model["lap_completion_rate"] >= rule["lap_completion_rate"]
-        and (model["collisions_vehicle_per_km"] or 0.0)
-        <= (rule["collisions_vehicle_per_km"] or 0.0)
-        and (model["collisions_road_per_km"] or 0.0) <= (rule["collisions_road_per_km"] or 0.0)
-        and model["red_light_violations"] <= rule["red_light_violations"]
-        and model["mean_speed_mps"] >= rule["mean_speed_mps"]
-        and (rule_lap is None or (lap_time is not None and lap_time <= rule_lap))
-    )
+    worse = worse_than_rule(model, rule)
+    checks["beats the speed-aware rule on every metric"] = not worse
+    checks["worse than the rule on"] = ", ".join(worse) or "-"
     return checks
+
+
+def _cell(value: Any) -> str:
+    return value if isinstance(value, str) else "yes" if value else "no"
 
 
 def learning_curves(run_dirs: list[Path], out: Path) -> None:
@@ -185,7 +200,7 @@ def report_markdown(results: dict[str, Any], meta: dict[str, Any]) -> str:
         f"{meta['minutes']:g} minutes per seed with 2 SUMO worker processes on "
         f"{meta['cpus']} CPUs. The car keeps its lane by itself (action_set 'speed': the env's "
         "lane follower steers, the agent chooses keep, accelerate or brake), sees 7 rays, its "
-        "speed and the next signal, and is paid 0.1 per metre of progress, -50 for a collision "
+        "speed, the next signal and the vehicle ahead, and is paid 0.1 per metre of progress, -50 for a collision "
         "and -20 for a red-light violation. best.pt is the best periodic evaluation on seeds "
         "10000 + k (training's own); the tables use episode seeds "
         f"{meta['seed']} + k, the same as the rule and SUMO's driver, {meta['episodes']} "
@@ -203,7 +218,8 @@ def report_markdown(results: dict[str, Any], meta: dict[str, Any]) -> str:
         labels = list(next(iter(checks.values())))
         out += ["| seed | " + " | ".join(labels) + " |", "|---" * (len(labels) + 1) + "|"]
         for k, c in enumerate(checks.values()):
-            out.append(f"| {k} | " + " | ".join("yes" if c[x] else "**no**" for x in labels) + " |")
+            cells = ["**no**" if c[x] is False else _cell(c[x]) for x in labels]
+            out.append(f"| {k} | " + " | ".join(cells) + " |")
         out.append("")
     out += [
         "![learning curves](learning_curves.png)",
@@ -225,7 +241,7 @@ def report_markdown(results: dict[str, Any], meta: dict[str, Any]) -> str:
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=int, default=3)
-    parser.add_argument("--minutes", type=float, default=20.0, help="training minutes per seed")
+    parser.add_argument("--minutes", type=float, default=10.0, help="training minutes per seed")
     parser.add_argument("--episodes", type=int, default=20, help="evaluation episodes")
     parser.add_argument("--seed", type=int, default=SEED, help="first evaluation episode seed")
     parser.add_argument("--runs", type=Path, default=ROOT / "runs" / "traffic-learning")
@@ -252,7 +268,7 @@ def main() -> int:
         goals = {m: goal_checks(name, s, rules["speed-aware"]) for m, s in learned.items()}
         results[name] = {"models": learned, "rules": rules, "goals": goals}
         for m, c in goals.items():
-            print(f"  {m}: " + ", ".join(f"{k}: {'yes' if v else 'no'}" for k, v in c.items()))
+            print(f"  {m}: " + "; ".join(f"{k}: {_cell(v)}" for k, v in c.items()))
     argv = [_shown(Path(sys.argv[0])), *sys.argv[1:]]
     meta = {
         "minutes": args.minutes,

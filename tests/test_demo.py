@@ -18,11 +18,11 @@ LANES = paths.SCENARIOS_DIR / "rush_hour_lanes.toml"
 def test_tiny_demo_writes_the_report(tmp_path, capsys):
     out = tmp_path / "demo"
     argv = ["demo", "--train-minutes", "0.3", "--eval-episodes", "2", "--traffic-episodes", "1",
-            "--out", str(out)]  # fmt: skip
+            "--traffic-train-minutes", "0.3", "--out", str(out)]  # fmt: skip
     assert main(argv) == 0
     printed = capsys.readouterr().out
-    for n in range(1, 7):
-        assert f"[{n}/6]" in printed  # it says what each stage is doing
+    for n in range(1, 8):
+        assert f"[{n}/7]" in printed  # it says what each stage is doing
     assert f"report: {out / 'report.md'}" in printed
     report = (out / "report.md").read_text()
     assert "approximate" in report.lower()
@@ -30,7 +30,7 @@ def test_tiny_demo_writes_the_report(tmp_path, capsys):
         assert heading in report
     images = re.findall(r"!\[[^\]]*\]\(([^)]+)\)", report)
     assert {"map.png", "learning_curve.png", "trajectory.png", "traffic.gif",
-            "traffic_rule.gif"} <= set(images)  # fmt: skip
+            "traffic_rule.gif", "traffic_learned.gif"} <= set(images)  # fmt: skip
     for name in images:
         data = (out / name).read_bytes()
         assert data[:4] in (b"\x89PNG", b"GIF8"), name
@@ -44,9 +44,15 @@ def test_tiny_demo_writes_the_report(tmp_path, capsys):
     )
     assert traffic["sumo_driver"]["lap_completion_rate"] == 1.0
     table = [line for line in report.splitlines() if line.startswith("| ")]
-    for row in ("trained model", "priority rule", "speed-aware rule", "SUMO driver (anchor)"):
+    rows = ("trained model", "priority rule", "speed-aware rule", "model trained in traffic",
+            "SUMO driver (anchor)")  # fmt: skip
+    for row in rows:
         assert any(line.startswith(f"| {row} |") for line in table), row
-    assert (out / "run" / "last.pt").is_file()
+    learned = traffic["learned_in_traffic"]
+    assert learned["scenario_name"] == "rush_hour_lanes" and learned["training"]["steps"] > 0
+    assert learned["per_episode"][0]["seed"] == traffic["speed_aware"]["per_episode"][0]["seed"]
+    assert learned["sumo_driver"] == traffic["speed_aware"]["sumo_driver"]  # the same anchor
+    assert (out / "run" / "last.pt").is_file() and (out / "run_traffic" / "last.pt").is_file()
     assert not list(tmp_path.glob(".demo.tmp-*"))  # written atomically, no leftovers
 
 
@@ -55,6 +61,7 @@ def test_tiny_demo_writes_the_report(tmp_path, capsys):
     [
         (["--train-minutes", "0"], "--train-minutes 0: expected a finite number > 0"),
         (["--eval-episodes", "0"], "--eval-episodes"),
+        (["--traffic-train-minutes", "-1"], "--traffic-train-minutes -1"),
         (["--traffic-scenario", "nope.toml"], "nope.toml: file not found"),
         (["--traffic-scenario", str(LANES)], "expected the track's actions and observation"),
         (

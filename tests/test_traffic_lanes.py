@@ -310,6 +310,16 @@ def test_speed_action_set_keeps_the_lane(scenario):
         env.close()
 
 
+def test_the_speed_set_env_passes_gymnasiums_checker(scenario):
+    from gymnasium.utils.env_checker import check_env
+
+    env = _env(scenario, action_set="speed", observe_leader=True)
+    try:
+        check_env(env, skip_render_check=True)
+    finally:
+        env.close()
+
+
 def test_the_priority_rule_cannot_drive_the_speed_set(capsys):
     """The paper's rule only steers: on a 'speed' scenario it is a one-line error."""
     from memphis_sumo.cli import main
@@ -347,6 +357,8 @@ def test_the_leader_observation_is_the_gap_to_the_vehicle_ahead(scenario):
             "observe_leader needs ego_route",
         ),
         ({"leader_range_m": 200.0}, "leader_range_m (200.0) must be <= context_radius_m"),
+        ({"reward_ttc": 1.0}, "reward_ttc is a penalty: expected <= 0, got 1.0"),
+        ({"reward_ttc": -1.0, "ttc_margin_s": 0.0}, "ttc_margin_s must be > 0"),
     ],
 )
 def test_bad_leader_settings(changes, expected):
@@ -355,3 +367,28 @@ def test_bad_leader_settings(changes, expected):
     )
     with pytest.raises(ValueError, match=re.escape(expected)):
         traffic.validate()
+
+
+def test_closing_in_on_the_vehicle_ahead_costs_reward_ttc(scenario):
+    """reward_ttc: a step with a time to collision under ttc_margin_s pays the metres driven
+    plus reward_ttc * (1 - ttc / margin); the others the metres alone."""
+    env = _env(scenario, reward_ttc=-1.0, ttc_margin_s=2.0)
+    try:
+        if not _spawn_behind_a_vehicle(env, 30.0):
+            pytest.skip("no vehicle on the circuit to stage the approach with")
+        length_m = env.track.circuit.length_m
+        penalised = 0
+        *_, info = env.step(STRAIGHT + 3 * KEEP)
+        for _ in range(100):
+            before = info["progress"]
+            _, reward, terminated, truncated, info = env.step(STRAIGHT + 3 * 1)
+            if terminated or truncated:
+                break
+            expected = 0.1 * (info["progress"] - before) * length_m
+            if info["ttc_s"] < 2.0:
+                expected -= 1.0 - info["ttc_s"] / 2.0
+                penalised += 1
+            assert reward == pytest.approx(expected, abs=1e-6)
+        assert penalised >= 2
+    finally:
+        env.close()

@@ -8,6 +8,7 @@ from pathlib import Path
 
 DEFAULT_OUT = Path("reports") / "demo"
 DEFAULT_TRAIN_MINUTES = 8.0
+DEFAULT_TRAFFIC_TRAIN_MINUTES = 3.0
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -19,11 +20,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         description=(
             "The main job on the embedded (approximate) University of Memphis map: build the "
             "SUMO network, rasterise the campus_loop circuit, train the modified DQN (tuned "
-            "profile) for a few minutes, evaluate it greedily, run it in a SUMO traffic "
-            "scenario next to the priority rule, the speed-aware rule (on the scenario's lanes "
-            "counterpart) and SUMO's own driver, and write a report directory (report.md, "
-            "map.png, learning_curve.png, trajectory.png, traffic.gif, traffic_rule.gif, JSON "
-            "summaries, the training run) whose path it prints."
+            "profile) for a few minutes, evaluate it greedily, train a second model in the "
+            "traffic scenario's lanes counterpart (own lane, pedals, signals), run both in SUMO "
+            "traffic next to the priority rule, the speed-aware rule and SUMO's own driver, and "
+            "write a report directory (report.md, map.png, learning_curve.png, trajectory.png, "
+            "traffic.gif, traffic_rule.gif, traffic_learned.gif, JSON summaries, the training "
+            "runs) whose path it prints."
         ),
     )
     p.add_argument(
@@ -57,6 +59,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "e.g. scenarios/rush_hour_lanes.toml; none if there is no such file)",
     )
     p.add_argument(
+        "--traffic-train-minutes",
+        type=float,
+        default=DEFAULT_TRAFFIC_TRAIN_MINUTES,
+        help="minutes of training a second model (double DQN) in the --rule-scenario's "
+        "traffic, driving the pedals while the env keeps the lane, with 2 SUMO worker "
+        f"processes; 0 skips it (default: {DEFAULT_TRAFFIC_TRAIN_MINUTES:g})",
+    )
+    p.add_argument(
         "--traffic-episodes",
         type=int,
         default=3,
@@ -76,6 +86,9 @@ def run(args: argparse.Namespace) -> int:
 
     check_number(args.train_minutes, "--train-minutes", above=0, maximum=7 * 24 * 60)
     check_seed(args.seed)
+    check_number(
+        args.traffic_train_minutes, "--traffic-train-minutes", minimum=0, maximum=7 * 24 * 60
+    )
     for name in ("eval_episodes", "traffic_episodes"):
         if getattr(args, name) < 1:
             raise UserError(f"--{name.replace('_', '-')}: expected an integer >= 1")
@@ -95,6 +108,7 @@ def run(args: argparse.Namespace) -> int:
         seed=args.seed,
         eval_episodes=args.eval_episodes,
         traffic_episodes=args.traffic_episodes,
+        traffic_train_minutes=args.traffic_train_minutes,
     )
     report = run_demo(config)
     print(f"report: {report}  (took {(time.perf_counter() - started) / 60:.1f} min)")

@@ -59,6 +59,10 @@ class TrafficConfig:
     reward_progress_per_m: float | None = None
     reward_collision: float | None = None  # None: the track env's reward_crash
     reward_red_light: float = -10.0  # per red-light violation (counted with ego_route)
+    # per step closing in on the vehicle ahead: reward_ttc * (1 - ttc / ttc_margin_s) while
+    # the time to collision (info['ttc_s']) is below ttc_margin_s; 0 = off; needs ego_route
+    reward_ttc: float = 0.0
+    ttc_margin_s: float = 2.0  # [s]
     timeout_s: float | None = None  # episode time-out in simulated seconds (None: max_steps)
     # SUMO's own collision check on (--collision.action warn, mingap-factor 0: touching
     # bumpers, not the minGap SUMO counts by default): info['sumo_colliding'] lists
@@ -93,6 +97,7 @@ class TrafficConfig:
             f"action_set = {self.action_set!r}": self.action_set != "steer",
             "observe_signal": self.observe_signal,
             "observe_leader": self.observe_leader,
+            "reward_ttc": self.reward_ttc != 0.0,
             "end_on_red": self.end_on_red,
         }
         for what, on in needs_route.items():
@@ -103,7 +108,9 @@ class TrafficConfig:
                 f"leader_range_m ({self.leader_range_m}) must be <= context_radius_m "
                 f"({self.context_radius_m})"
             )
-        for name in ("speed_norm_mps", "signal_range_m", "leader_range_m"):
+        if self.reward_ttc > 0:
+            raise ValueError(f"reward_ttc is a penalty: expected <= 0, got {self.reward_ttc}")
+        for name in ("speed_norm_mps", "signal_range_m", "leader_range_m", "ttc_margin_s"):
             if getattr(self, name) <= 0:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
         if self.timeout_s is not None and self.timeout_s <= 0:

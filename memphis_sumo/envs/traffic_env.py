@@ -552,10 +552,14 @@ class MemphisTrafficEnv(MemphisTrackEnv):
     def _reward(self) -> float:
         """The track env's reward (with [traffic] reward_progress_per_m: progress in metres
         along the route plus the collision penalty, set up in __init__); a red-light violation
-        adds reward_red_light."""
+        adds reward_red_light, closing in on a vehicle ahead (TTC under ttc_margin_s) a share
+        of reward_ttc."""
         reward = super()._reward()
+        t = self.traffic
         if self._violation:
-            reward += self.traffic.reward_red_light
+            reward += t.reward_red_light
+        if t.reward_ttc and self._ttc_s < t.ttc_margin_s:
+            reward += t.reward_ttc * (1.0 - self._ttc_s / t.ttc_margin_s)
         return reward
 
     def _read_traffic(self, context: dict[str, dict[int, Any]]) -> None:

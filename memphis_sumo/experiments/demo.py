@@ -16,7 +16,8 @@ from memphis_sumo.atomic import atomic_directory, atomic_write_bytes
 
 EVAL_SEED = 20_000
 TRAFFIC_SEED = 30_000
-STAGES = 6
+STAGES = 7
+TRAFFIC_ALGO = "double-dqn"  # the traffic stage's learner (the modified DQN's bias steers)
 
 
 @dataclass(frozen=True)
@@ -31,6 +32,8 @@ class DemoConfig:
     seed: int = 0
     eval_episodes: int = 20
     traffic_episodes: int = 3
+    # minutes of training a second model in rule_scenario's traffic (2 SUMO workers); 0: none
+    traffic_train_minutes: float = 3.0
 
 
 def _stage(n: int, text: str) -> float:
@@ -67,19 +70,29 @@ def run_demo(config: DemoConfig) -> Path:
         evaluation, evaluation_text = _evaluate(config, model, track, tmp)
         timings["evaluate"] = time.perf_counter() - t
 
+        traffic_model, traffic_training = None, None
+        t = _stage(5, _traffic_training_text(config))
+        if config.rule_scenario is not None and config.traffic_train_minutes > 0:
+            traffic_model, traffic_training = _train_in_traffic(config, tmp)
+        timings["train in traffic"] = time.perf_counter() - t
+
         rule_text = (
             f", the speed-aware rule in {config.rule_scenario.stem}" if config.rule_scenario else ""
         )
+        if traffic_model is not None:
+            rule_text += " next to the model trained there"
         t = _stage(
-            5,
+            6,
             f"driving the trained model in SUMO traffic: {scenario.name} "
             f"({config.traffic_episodes} episodes; then on the same seeds the priority rule"
             f"{rule_text} and SUMO's own driver)",
         )
-        traffic = _drive_in_traffic(config, scenario, model, tmp)
+        traffic = _drive_in_traffic(config, scenario, model, tmp, traffic_model)
+        if traffic_training is not None:
+            traffic["learned_in_traffic"]["training"] = traffic_training
         timings["traffic"] = time.perf_counter() - t
 
-        t = _stage(6, "writing the report")
+        t = _stage(7, "writing the report")
         for name, data in (
             ("evaluation.json", evaluation),
             ("traffic.json", traffic),
@@ -165,6 +178,56 @@ def _train(config: DemoConfig, tmp: Path) -> tuple[Path, dict[str, Any]]:
     return model, training
 
 
+def _traffic_training_text(config: DemoConfig) -> str:
+    if config.rule_scenario is None or config.traffic_train_minutes <= 0:
+        return "training in traffic: skipped (no lanes scenario, or --traffic-train-minutes 0)"
+    return (
+        f"training {TRAFFIC_ALGO} (tuned) for {config.traffic_train_minutes:g} min in SUMO "
+        f"traffic on {config.rule_scenario.stem} (2 SUMO worker processes)"
+    )
+
+
+def _train_in_traffic(config: DemoConfig, tmp: Path) -> tuple[Path, dict[str, Any]]:
+    """A model trained where the speed-aware rule drives (own lane, pedals, signals): the
+    traffic recipe of docs/results/traffic/learned with the demo's budget."""
+    from memphis_sumo.agents.algorithms import make_config
+    from memphis_sumo.agents.train import TrainConfig, train
+    from memphis_sumo.scenario import env_factories
+
+    scenario = str(config.rule_scenario)
+    make_env, make_vec = env_factories(Path(scenario))
+    train_config = TrainConfig(
+        agent=make_config(TRAFFIC_ALGO, "tuned"),
+        seed=config.seed,
+        episodes=1_000_000,
+        max_minutes=config.traffic_train_minutes,
+        num_envs=2,
+        eval_every_steps=20_000,
+        eval_episodes=10,
+        confirm_episodes=20,
+        scenario=scenario,
+    )
+    run_dir = tmp / "run_traffic"
+    result = train(train_config, run_dir, make_env, make_vec, progress_bar=True)
+    laps = sum(bool(row["lap_completed"]) for row in result.history)
+    print(
+        f"      {result.episodes} episodes, {result.global_step} steps in "
+        f"{result.elapsed_s / 60:.1f} min, {laps} training laps"
+    )
+    model = run_dir / "best.pt" if (run_dir / "best.pt").is_file() else run_dir / "last.pt"
+    return model, {
+        "algo": TRAFFIC_ALGO,
+        "profile": "tuned",
+        "scenario": scenario,
+        "seed": config.seed,
+        "episodes": result.episodes,
+        "steps": result.global_step,
+        "minutes": result.elapsed_s / 60.0,
+        "budget_minutes": config.traffic_train_minutes,
+        "laps": laps,
+    }
+
+
 def _evaluate(config: DemoConfig, model: Path, track: Any, tmp: Path) -> tuple[dict, str]:
     from memphis_sumo.agents.checkpoint import load_policy
     from memphis_sumo.agents.evaluate import evaluate_policy, run_episode, summarise
@@ -206,9 +269,12 @@ def _same_traffic(a: Any, b: Any) -> bool:
     )
 
 
-def _drive_in_traffic(config: DemoConfig, scenario: Any, model: Path, tmp: Path):
+def _drive_in_traffic(
+    config: DemoConfig, scenario: Any, model: Path, tmp: Path, traffic_model: Path | None
+):
     """The model in traffic (with a GIF of its first episode), the priority rule on the same
-    seeds, SUMO's driver, and the speed-aware rule on `config.rule_scenario` (a GIF too)."""
+    seeds, SUMO's driver, and on `config.rule_scenario` the speed-aware rule and the model
+    trained there (GIFs too)."""
     from memphis_sumo.agents.checkpoint import load_policy
     from memphis_sumo.experiments.traffic_baselines import (
         rule_policy,
@@ -238,12 +304,14 @@ def _drive_in_traffic(config: DemoConfig, scenario: Any, model: Path, tmp: Path)
         "priority": summarise_traffic(base_runs, driver, policy="priority", **meta),
     }
     if config.rule_scenario is not None:
-        rules, _ = run_rule_baselines(
+        rules, lanes_driver = run_rule_baselines(
             config.rule_scenario, n, seed, rules=("speed-aware",),
             driver=driver if _same_traffic(scenario, load_scenario(config.rule_scenario)) else None,
             videos={"speed-aware": tmp / "traffic_rule.gif"},
         )  # fmt: skip
         out["speed_aware"] = rules["speed-aware"]
+        if traffic_model is not None:
+            out["learned_in_traffic"] = _drive_learned(config, traffic_model, tmp, lanes_driver)
     out["sumo_driver"] = out["model"]["sumo_driver"]
     m = out["model"]
     line = (
@@ -254,11 +322,36 @@ def _drive_in_traffic(config: DemoConfig, scenario: Any, model: Path, tmp: Path)
     )
     if "speed_aware" in out:
         line += f"; speed-aware rule: laps {out['speed_aware']['lap_completion_rate']:.0%}"
+    if "learned_in_traffic" in out:
+        line += f"; model trained in traffic: laps {out['learned_in_traffic']['lap_completion_rate']:.0%}"
     d = out["sumo_driver"]
     print(
         f"{line}; SUMO driver: laps {d['lap_completion_rate']:.0%}, {d['mean_speed_mps']:.1f} m/s"
     )
     return out
+
+
+def _drive_learned(config: DemoConfig, model: Path, tmp: Path, driver: list[Any]):
+    """The traffic-trained model on the rule's scenario and seeds (a GIF of its first
+    episode), against the same SUMO-driver laps as the rule."""
+    from memphis_sumo.agents.checkpoint import load_policy
+    from memphis_sumo.experiments.traffic_runs import run_traffic_episodes, summarise_traffic
+    from memphis_sumo.scenario import load_scenario, make_env
+
+    lanes = load_scenario(config.rule_scenario)
+    env = make_env(lanes, render_mode="rgb_array", render_view="follow")
+    try:
+        runs, rate = run_traffic_episodes(
+            load_policy(model), env, config.traffic_episodes, TRAFFIC_SEED,
+            video=tmp / "traffic_learned.gif",
+        )  # fmt: skip
+        backend = env.backend.name
+    finally:
+        env.close()
+    return summarise_traffic(
+        runs, driver, policy=str(model.name), env_steps_per_s=rate, backend=backend,
+        scenario=str(config.rule_scenario), scenario_name=lanes.name, seed=TRAFFIC_SEED,
+    )  # fmt: skip
 
 
 def _write_markdown(tmp: Path, network, track_info, training, evaluation, evaluation_text,
@@ -271,6 +364,7 @@ def _write_markdown(tmp: Path, network, track_info, training, evaluation, evalua
         "trajectory": "trajectory.png",
         "gif": "traffic.gif",
         "rule_gif": "traffic_rule.gif" if (tmp / "traffic_rule.gif").is_file() else "",
+        "learned_gif": "traffic_learned.gif" if (tmp / "traffic_learned.gif").is_file() else "",
     }
     text = demo_markdown(
         network=network,

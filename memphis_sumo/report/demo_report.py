@@ -98,20 +98,32 @@ def _traffic_section(traffic: dict[str, dict[str, Any]], files: dict[str, str]) 
         f"The trained model, unchanged, driven amid SUMO traffic ({model['backend']}); "
         "SUMO vehicles near the car are obstacles its sensors see, and its pose is pushed "
         "into SUMO each step so SUMO drivers react to it. It was trained on the empty track "
-        "and still drives at constant speed (the paper's car cannot brake): no learned "
-        "policy drives in traffic yet.",
+        "and drives at constant speed (the paper's car cannot brake).",
         "",
     ]
     rows = [("trained model", model), ("priority rule", traffic["priority"])]
     rule = traffic.get("speed_aware")
+    learned = traffic.get("learned_in_traffic")
     if rule is not None:
         rows.append(("speed-aware rule", rule))
         out += [
-            f"The speed-aware rule (brakes for a vehicle or a red light ahead, keeps its lane) "
-            f"drives `{rule['scenario_name']}`: the same traffic with the lane-correct corridor, "
-            "the ego on its SUMO route, speed control and signals. The model's three steering "
-            "actions and rays-only observation do not fit that scenario, so the model is not "
-            "run there.",
+            f"The speed-aware rule (brakes for a vehicle, a bend or a red light ahead) drives "
+            f"`{rule['scenario_name']}`: the same traffic with the lane-correct corridor, the "
+            "ego on its SUMO route keeping its lane, speed control, signals and the vehicle "
+            "ahead observed. The track model's three steering actions and rays-only observation "
+            "do not fit that scenario, so it is not run there.",
+            "",
+        ]
+    if learned is not None:
+        t = learned["training"]
+        rows.append(("model trained in traffic", learned))
+        out += [
+            f"The model trained in traffic ({t['algo']}, {t['profile']} profile, seed "
+            f"{t['seed']}: {t['steps']} env steps, {t['episodes']} episodes in "
+            f"{t['minutes']:.1f} min with 2 SUMO workers) drives `{learned['scenario_name']}` "
+            "on the same seeds as the rule; it keeps its lane by the env's lane follower and "
+            "drives the pedals. docs/results/traffic/learned has the same recipe over 3 seeds "
+            "with 20 episodes each.",
             "",
         ]
     out += [
@@ -139,4 +151,6 @@ def _traffic_section(traffic: dict[str, dict[str, Any]], files: dict[str, str]) 
     out += [f"![the trained car in traffic]({files['gif']})", ""]
     if files.get("rule_gif"):
         out += [f"![the speed-aware rule in traffic]({files['rule_gif']})", ""]
+    if files.get("learned_gif"):
+        out += [f"![the model trained in traffic]({files['learned_gif']})", ""]
     return out
