@@ -10,7 +10,7 @@ scenario the table of every seed's model, the rule and the driver, and the issue
 checked per seed.
 
     python scripts/traffic_learning.py [--seeds 3] [--minutes 10] [--episodes 20]
-        [--runs runs/traffic-learning] [--out docs/results/traffic/learned]
+        [--runs runs/traffic-learning] [--out docs/results/traffic]
 """
 
 from __future__ import annotations
@@ -245,9 +245,7 @@ def main() -> int:
     parser.add_argument("--episodes", type=int, default=20, help="evaluation episodes")
     parser.add_argument("--seed", type=int, default=SEED, help="first evaluation episode seed")
     parser.add_argument("--runs", type=Path, default=ROOT / "runs" / "traffic-learning")
-    parser.add_argument(
-        "--out", type=Path, default=ROOT / "docs" / "results" / "traffic" / "learned"
-    )
+    parser.add_argument("--out", type=Path, default=ROOT / "docs" / "results" / "traffic")
     args = parser.parse_args()
     if args.seeds < 1 or args.minutes <= 0 or args.episodes < 1:
         parser.error("--seeds and --episodes must be >= 1 and --minutes > 0")

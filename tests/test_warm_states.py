@@ -25,6 +25,15 @@ def test_prune_keeps_the_most_recently_used_states_and_nothing_else(tmp_path):
     ]
 
 
+def test_prune_skips_a_state_another_process_removed(tmp_path):
+    # a dangling link stands for a file that vanished between listing and stat
+    (tmp_path / "warm-gone.xml.gz").symlink_to(tmp_path / "missing")
+    for k in range(3):
+        (tmp_path / f"warm-{k}.xml.gz").write_bytes(b"x")
+    prune(tmp_path, keep=1)
+    assert len(list(tmp_path.glob("warm-[0-9].xml.gz"))) == 1
+
+
 def test_a_corrupt_cached_state_is_simulated_again(uofm_network):
     scenario = load_scenario(paths.SCENARIOS_DIR / "light_traffic.toml")
     files = scenario.sumo_files()

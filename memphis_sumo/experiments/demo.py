@@ -189,7 +189,7 @@ def _traffic_training_text(config: DemoConfig) -> str:
 
 def _train_in_traffic(config: DemoConfig, tmp: Path) -> tuple[Path, dict[str, Any]]:
     """A model trained where the speed-aware rule drives (own lane, pedals, signals): the
-    traffic recipe of docs/results/traffic/learned with the demo's budget."""
+    traffic recipe of docs/results/traffic with the demo's budget."""
     from memphis_sumo.agents.algorithms import make_config
     from memphis_sumo.agents.train import TrainConfig, train
     from memphis_sumo.scenario import env_factories

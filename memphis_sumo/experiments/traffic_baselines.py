@@ -1,6 +1,6 @@
 """The rule baselines in traffic next to the anchor: the speed-aware rule, the paper's priority
 rule and SUMO's own driver on the same scenario and seeds, one summary each. The demo's traffic
-stage and `scripts/traffic_baselines.py` (docs/results/traffic/) use it.
+stage and `scripts/traffic_learning.py` (docs/results/traffic/) use it.
 """
 
 from __future__ import annotations

@@ -122,7 +122,7 @@ def _traffic_section(traffic: dict[str, dict[str, Any]], files: dict[str, str]) 
             f"{t['seed']}: {t['steps']} env steps, {t['episodes']} episodes in "
             f"{t['minutes']:.1f} min with 2 SUMO workers) drives `{learned['scenario_name']}` "
             "on the same seeds as the rule; it keeps its lane by the env's lane follower and "
-            "drives the pedals. docs/results/traffic/learned has the same recipe over 3 seeds "
+            "drives the pedals. docs/results/traffic has the same recipe over 3 seeds "
             "with 20 episodes each.",
             "",
         ]

@@ -8,6 +8,7 @@ which this module writes), and a state SUMO cannot load is deleted and simulated
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import logging
@@ -51,9 +52,14 @@ def warm_state_file(args: list[str], warm_steps: int) -> Path:
 
 
 def prune(directory: Path, keep: int = MAX_STATES) -> None:
-    """Delete the least recently used states beyond `keep` (ours only: warm-*.xml.gz)."""
-    states = sorted(directory.glob("warm-*.xml.gz"), key=lambda p: p.stat().st_mtime)
-    for old in states[: max(0, len(states) - keep)]:
+    """Delete the least recently used states beyond `keep` (ours only: warm-*.xml.gz).
+    Another process may prune the same directory at once: a state gone already is skipped."""
+    used = []
+    for path in directory.glob("warm-*.xml.gz"):
+        with contextlib.suppress(FileNotFoundError):
+            used.append((path.stat().st_mtime, path))
+    used.sort()
+    for _, old in used[: max(0, len(used) - keep)]:
         old.unlink(missing_ok=True)
 
 
@@ -69,7 +75,8 @@ def start_warmed_up(backend: Any, args: list[str], warm_steps: int) -> None:
             _simulate_and_save(backend, args, warm_steps, state)
         try:
             backend.start([*args, "--load-state", str(state)])
-            os.utime(state)  # recently used: pruned last
+            with contextlib.suppress(FileNotFoundError):  # pruned by another process
+                os.utime(state)  # recently used: pruned last
             return
         except SumoError as exc:
             if attempt == 2:
