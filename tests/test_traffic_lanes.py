@@ -142,45 +142,31 @@ def test_our_collision_matches_sumos_on_a_staged_crash(scenario):
         env.close()
 
 
-def _ttc_from_context(env, pose, context):
-    """Time to collision recomputed from SUMO's context and the ego's pose before the step:
-    gap along the heading to the nearest vehicle in the ego's path / closing speed."""
-    from memphis_sumo.sumo.backend import VAR_ANGLE, VAR_LENGTH, VAR_POSITION, VAR_SPEED, VAR_WIDTH
-
-    x_px, y_px, h = pose
-    cx = env.world.x_min_m + x_px * env.world.m_per_px
-    cy = env.world.y_max_m - y_px * env.world.m_per_px
-    half_l, half_w = env.config.car_length_m / 2, env.config.car_width_m / 2
-    best = math.inf
-    for vid, o in context.items():
-        if vid == EGO_ID:
-            continue
-        ho = math.radians(90.0 - o[VAR_ANGLE])
-        hl = o[VAR_LENGTH] / 2
-        dx = o[VAR_POSITION][0] - hl * math.cos(ho) - cx
-        dy = o[VAR_POSITION][1] - hl * math.sin(ho) - cy
-        ahead = dx * math.cos(h) + dy * math.sin(h)
-        if ahead <= 0.0 or abs(dy * math.cos(h) - dx * math.sin(h)) > half_w + o[VAR_WIDTH] / 2:
-            continue
-        closing = env.speed_mps - o[VAR_SPEED] * math.cos(ho - h)
-        if closing > 1e-6:
-            best = min(best, max(ahead - half_l - hl, 0.0) / closing)
-    return best
+def _ttc_from_sumo(env):
+    """Time to collision recomputed from SUMO: the leader's bumper-to-bumper gap / the speed at
+    which the ego closes in on it (inf with no leader in range or none closing in)."""
+    api = env.backend._api
+    found = api.vehicle.getLeader(EGO_ID, env.traffic.leader_range_m)
+    if not found or not found[0]:
+        return math.inf
+    gap = found[1] + api.vehicle.getMinGap(EGO_ID)
+    closing = env.speed_mps - api.vehicle.getSpeed(found[0])
+    if gap > env.traffic.leader_range_m or closing <= 1e-6:
+        return math.inf
+    return max(gap, 0.0) / closing
 
 
 def test_time_to_collision_on_a_staged_approach(scenario):
     """Accelerating at the vehicle ahead on the ego's lane: info['ttc_s'] equals the time to
-    collision recomputed from SUMO's context each step, and it falls as the gap closes."""
+    collision recomputed from SUMO's leader each step, and it falls as the gap closes."""
     env = _env(scenario)
     try:
         if not _spawn_behind_a_vehicle(env, 30.0):
             pytest.skip("no vehicle on the circuit to stage the approach with")
         ttcs = []
         for _ in range(100):
-            pose = tuple(float(v) for v in env.world.state[0, :3])  # x, y, heading
             *_, terminated, truncated, info = env.step(STRAIGHT + 3 * 1)
-            expected = _ttc_from_context(env, pose, env.backend.context(EGO_ID))
-            assert info["ttc_s"] == pytest.approx(expected, rel=1e-12, abs=1e-12)
+            assert info["ttc_s"] == pytest.approx(_ttc_from_sumo(env), rel=1e-9, abs=1e-9)
             ttcs.append(info["ttc_s"])
             if terminated or truncated:
                 break

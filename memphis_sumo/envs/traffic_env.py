@@ -434,7 +434,7 @@ class MemphisTrafficEnv(MemphisTrackEnv):
                 self._read_traffic(context)
                 if self._route_mode:
                     self._read_ego_state(context)
-                if self.traffic.observe_leader:
+                if self._route_mode:  # the leader: observed, and the time to collision
                     self._read_leader(context)
                 if self.traffic.sumo_collisions:
                     self._sumo_colliding = be.colliding_ids()
@@ -516,13 +516,19 @@ class MemphisTrafficEnv(MemphisTrackEnv):
         self._signal = first
 
     def _read_leader(self, context: dict[str, dict[int, Any]]) -> None:
-        """The vehicle ahead on the route (SUMO's leader) and its speed from the context."""
+        """The vehicle ahead on the route within leader_range_m (SUMO's leader; its speed from
+        the context) and the time to collision with it: gap / closing speed, inf when it does
+        not close in (the car-following TTC, as SUMO's SSM device measures it for a leader)."""
         found = self.backend.leader(EGO_ID, self.traffic.leader_range_m)
-        if found is None:
+        if found is None or found[1] > self.traffic.leader_range_m:  # SUMO may look further
             self._leader = None
+            self._ttc_s = math.inf
             return
         vid, gap_m = found
-        self._leader = (gap_m, float(context.get(vid, {}).get(VAR_SPEED, 0.0)))
+        speed = float(context.get(vid, {}).get(VAR_SPEED, 0.0))
+        self._leader = (gap_m, speed)
+        closing = self.speed_mps - speed
+        self._ttc_s = max(gap_m, 0.0) / closing if closing > 1e-6 else math.inf
 
     def _observe(self) -> np.ndarray:
         obs = self.world.obs[0]
@@ -563,10 +569,7 @@ class MemphisTrafficEnv(MemphisTrackEnv):
         return reward
 
     def _read_traffic(self, context: dict[str, dict[int, Any]]) -> None:
-        """SUMO vehicles (front-bumper position, angle, size) -> (K, 5) pixel rectangles, and
-        for the routed ego (its context carries their speeds) the time to collision in the same
-        walk: seconds until it reaches the nearest vehicle ahead in its path at today's speeds
-        (inf when nothing closes in), gap along the heading / closing speed.
+        """SUMO vehicles (front-bumper position, angle, size) -> (K, 5) pixel rectangles.
 
         A plain loop: K is a handful of vehicles, where numpy's per-call overhead would cost
         more than the arithmetic.
@@ -575,16 +578,6 @@ class MemphisTrafficEnv(MemphisTrackEnv):
         inv = 1.0 / self._m_per_px
         ids: list[str] = []
         rows: list[tuple[float, float, float, float, float]] = []
-        ttc = self._route_mode
-        if ttc:  # the ego before this step's kernel move: centre (m), heading, size, speed
-            s = self.world.state[0]
-            eh = float(s[batch.H])
-            ch, sh = math.cos(eh), math.sin(eh)
-            cx = x0 + float(s[batch.X]) * self._m_per_px
-            cy = y0 - float(s[batch.Y]) * self._m_per_px
-            half_l, half_w = 0.5 * self.config.car_length_m, 0.5 * self.config.car_width_m
-            v = self.speed_mps
-        best = math.inf
         for vid, o in context.items():
             if vid == EGO_ID:
                 continue
@@ -601,20 +594,8 @@ class MemphisTrafficEnv(MemphisTrackEnv):
                 half * inv,
                 half_width * inv,
             ))  # fmt: skip
-            if ttc:
-                dx = fx - half * cos_h - cx
-                dy = fy - half * sin_h - cy
-                ahead = dx * ch + dy * sh
-                if ahead <= 0.0 or abs(dy * ch - dx * sh) > half_w + half_width:
-                    continue
-                closing = v - o.get(VAR_SPEED, 0.0) * math.cos(h - eh)
-                if closing > 1e-6:
-                    gap = ahead - half_l - half
-                    best = min(best, (gap if gap > 0.0 else 0.0) / closing)
         self._obstacle_ids = ids
         self._obstacles_px = np.array(rows, dtype=np.float64) if rows else EMPTY_OBSTACLES
-        if ttc:
-            self._ttc_s = best
 
     def _terminated(self) -> bool:
         if self._sumo_error is not None:
