@@ -192,7 +192,9 @@ def learning_curves(run_dirs: list[Path], out: Path) -> None:
 
 def report_markdown(results: dict[str, Any], meta: dict[str, Any]) -> str:
     from memphis_sumo.report.traffic_report import comparison_markdown
+    from memphis_sumo.scenario import load_scenario
 
+    t = load_scenario(TRAIN_SCENARIO).traffic
     out = [
         "# A learned driver in SUMO traffic",
         "",
@@ -200,11 +202,16 @@ def report_markdown(results: dict[str, Any], meta: dict[str, Any]) -> str:
         f"{meta['minutes']:g} minutes per seed with 2 SUMO worker processes on "
         f"{meta['cpus']} CPUs. The car keeps its lane by itself (action_set 'speed': the env's "
         "lane follower steers, the agent chooses keep, accelerate or brake), sees 7 rays, its "
-        "speed, the next signal and the vehicle ahead, and is paid 0.1 per metre of progress, -50 for a collision "
-        "and -20 for a red-light violation. best.pt is the best periodic evaluation on seeds "
-        "10000 + k (training's own); the tables use episode seeds "
+        "speed, the next signal and the vehicle ahead, and is paid "
+        f"{t.reward_progress_per_m:g} per metre of progress, {t.reward_collision:g} for a "
+        f"collision, {t.reward_red_light:g} for a red-light violation and "
+        f"{t.reward_ttc:g} x (1 - TTC / {t.ttc_margin_s:g} s) per step of closing in on the "
+        "vehicle ahead at a time to collision (TTC) under that. best.pt is the best periodic "
+        "evaluation on seeds 10000 + k (training's own); the tables use episode seeds "
         f"{meta['seed']} + k, the same as the rule and SUMO's driver, {meta['episodes']} "
-        "episodes each. Rush hour is never seen in training.",
+        "episodes each. Rush hour is never seen in training. Min TTC is the lowest over all "
+        "episodes of the car-following time to collision (the gap to SUMO's leader on the "
+        "route / the closing speed).",
         "",
     ]
     for name, entry in results.items():
