@@ -29,9 +29,9 @@ KEEP, ACCELERATE, BRAKE = 0, 1, 2  # speed changes of the 'steer+speed' set (a =
 class LaneKeepingPolicy:
     """Keep the lane, slow for bends and vehicles, stop for red lights (`--policy speed-aware`
     on a scenario with `steering = "rate"`, or with action_set 'speed' and `steering=False`).
-    With `leader_range_m` the observation also carries the vehicle ahead (gap / range, speed),
-    and the rule brakes for the nearer of it and what the front rays see. The observation: the rays (sensor 0 leftmost),
-    speed / speed_norm_mps, signal state (0 go, 0.5 yellow, 1 red), distance / signal_range_m."""
+    The observation: the rays (sensor 0 leftmost), speed / speed_norm_mps, signal state (0 go,
+    0.5 yellow, 1 red), distance / signal_range_m; with `leader_range_m` also the vehicle ahead
+    (gap / range, speed), and the rule brakes for the nearer of it and what the front rays see."""
 
     name = "speed-aware"
 

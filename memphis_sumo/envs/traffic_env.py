@@ -432,9 +432,8 @@ class MemphisTrafficEnv(MemphisTrackEnv):
                 be.step()
                 context = be.context(EGO_ID)
                 self._read_traffic(context)
-                if self._route_mode:
+                if self._route_mode:  # its next signal, lane limit, leader and TTC
                     self._read_ego_state(context)
-                if self._route_mode:  # the leader: observed, and the time to collision
                     self._read_leader(context)
                 if self.traffic.sumo_collisions:
                     self._sumo_colliding = be.colliding_ids()
