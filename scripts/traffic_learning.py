@@ -206,12 +206,20 @@ def report_markdown(results: dict[str, Any], meta: dict[str, Any]) -> str:
         f"{t.reward_progress_per_m:g} per metre of progress, {t.reward_collision:g} for a "
         f"collision, {t.reward_red_light:g} for a red-light violation and "
         f"{t.reward_ttc:g} x (1 - TTC / {t.ttc_margin_s:g} s) per step of closing in on the "
-        "vehicle ahead at a time to collision (TTC) under that. best.pt is the best periodic "
+        "vehicle ahead at a time to collision (TTC) under that"
+        + ("; a red-light violation ends the episode. " if t.end_on_red else ". ")
+        + "best.pt is the best periodic "
         "evaluation on seeds 10000 + k (training's own); the tables use episode seeds "
         f"{meta['seed']} + k, the same as the rule and SUMO's driver, {meta['episodes']} "
         "episodes each. Rush hour is never seen in training. Min TTC is the lowest over all "
         "episodes of the car-following time to collision (the gap to SUMO's leader on the "
         "route / the closing speed).",
+        "",
+        "Collisions per km count episodes ended by a collision (ours: exact rectangles) per km "
+        "driven; SUMO's driver's are the steps SUMO's own collision check flagged it. Lap time "
+        "and speed ratios are against SUMO's driver's mean; a lap time is shown only for "
+        "completed laps. `results.json` holds every summary and episode. Episodes start from "
+        "warmed-up SUMO states cached per seed (`sumo/warm_states.py`).",
         "",
     ]
     for name, entry in results.items():
