@@ -166,7 +166,7 @@ def test_time_to_collision_on_a_staged_approach(scenario):
         ttcs = []
         for _ in range(100):
             *_, terminated, truncated, info = env.step(STRAIGHT + 3 * 1)
-            assert info["ttc_s"] == pytest.approx(_ttc_from_sumo(env), rel=1e-9, abs=1e-9)
+            assert info["ttc_s"] == pytest.approx(_ttc_from_sumo(env), rel=1e-12, abs=1e-12)
             ttcs.append(info["ttc_s"])
             if terminated or truncated:
                 break
