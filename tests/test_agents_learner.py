@@ -1,9 +1,10 @@
-"""The Learner's policy averaging: the greedy policy's network is a running average of the
-online one, and both survive a checkpoint round trip."""
+"""The Learner's policy averaging (the greedy policy's network is a running average of the
+online one, and both survive a checkpoint round trip) and its survival value init."""
 
 from __future__ import annotations
 
 import numpy as np
+import pytest
 import torch
 
 from memphis_sumo.agents.algorithms import make_config
@@ -50,3 +51,45 @@ def test_checkpoint_keeps_the_policy_and_the_online_network_apart():
     assert torch.equal(fresh.policy_net.flat, learner.policy_net.flat)
     assert torch.equal(fresh.q_net.flat, learner.q_net.flat)
     assert not torch.equal(fresh.policy_net.flat, fresh.q_net.flat)
+
+
+def _survival_learner(averaging: float = 0.0, train_frequency: int = 1) -> Learner:
+    """A learner with value_init 'survival' (gamma 0.9) and 4 transitions: rewards 1, 2, 3 that
+    go on and a crash (-20); `train_frequency` 10**9: it never updates."""
+    config = make_config("dqn", "tuned", learning_starts=4, batch_size=4, gamma=0.9,
+                         train_frequency=train_frequency, policy_averaging=averaging,
+                         value_init="survival")  # fmt: skip
+    learner = Learner(config, obs_size=7, n_actions=3, seed=0)
+    obs = np.random.default_rng(1).random((4, 7), dtype=np.float32)
+    learner.store(obs, np.zeros(4, np.int64), np.array([1.0, 2.0, 3.0, -20.0], np.float32),
+                  obs, np.array([False, False, False, True]), np.zeros(4, bool))  # fmt: skip
+    return learner
+
+
+def _output_bias(net) -> torch.Tensor:
+    return net.layers[-1].bias.detach().clone()
+
+
+def test_survival_value_init_starts_every_network_at_the_value_of_going_on():
+    learner = _survival_learner(averaging=0.5, train_frequency=10**9)
+    assert not torch.allclose(_output_bias(learner.q_net), torch.full((3,), 20.0))
+    learner.learn(1)  # the memory holds learning_starts: the init, and no update
+    expected = torch.full((3,), 2.0 / (1 - 0.9))  # mean of 1, 2, 3 (not the crash) / (1 - gamma)
+    for net in (learner.q_net, learner.target_net, learner.policy_net):
+        torch.testing.assert_close(_output_bias(net), expected)
+
+
+def test_survival_value_init_happens_once_and_survives_a_checkpoint():
+    learner = _survival_learner()
+    learner.learn(1)  # the init, then an update moves the biases off it
+    after_update = _output_bias(learner.q_net)
+    assert not torch.allclose(after_update, torch.full((3,), 20.0))
+    fresh = _survival_learner(train_frequency=10**9)
+    fresh.load_state_dict(learner.q_net.state_dict(), learner.state_dict())
+    fresh.learn(1)  # no update, and no second init
+    assert torch.equal(_output_bias(fresh.q_net), after_update)
+
+
+def test_survival_value_init_needs_a_discount_below_one():
+    with pytest.raises(ValueError, match="gamma < 1"):
+        make_config("dqn", "tuned", value_init="survival", gamma=1.0)

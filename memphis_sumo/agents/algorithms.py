@@ -107,6 +107,12 @@ class AgentConfig:
     # weights, moved this fraction toward them after every update (weight averaging, Nikishin
     # et al. 2018); 0: the greedy policy is the online network, as in the paper
     policy_averaging: float = 0.0
+    # ours: "survival" starts the Q-network's output biases, just before the first update, at
+    # mean(r) / (1 - gamma) over the non-terminal transitions in the replay memory (the value of
+    # going on for ever at the reward seen so far: 5 / 0.03 ~ 167 on the track; replay
+    # algorithms only); "zero" (the paper's): torch's default init, from which the Q-values
+    # climb there over ~100 target syncs while the policy is trained on them
+    value_init: Literal["zero", "survival"] = "zero"
 
     @property
     def flags(self) -> UpdateFlags:
@@ -140,6 +146,10 @@ class AgentConfig:
             )
         if any(h < 1 for h in self.hidden_sizes):
             raise ValueError(f"hidden_sizes: expected sizes >= 1, got {self.hidden_sizes}")
+        if self.value_init not in ("zero", "survival"):
+            raise ValueError(f"value_init: expected 'zero' or 'survival', got {self.value_init!r}")
+        if self.value_init == "survival" and self.gamma >= 1.0:
+            raise ValueError("value_init 'survival' needs gamma < 1 (its value is r / (1 - gamma))")
 
 
 # What `--profile tuned` changes, and why (each is a field of AgentConfig):

@@ -61,6 +61,7 @@ class Learner:
         self.buffer = ReplayBuffer(config.buffer_capacity, obs_size, seed=seed + 1)
         self.last_loss = math.nan
         self._steps_since_update = 0  # env steps not yet paid for by an update
+        self._value_init_pending = config.value_init == "survival" and self.flags.replay
 
     def act(self, obs: np.ndarray, epsilon: float) -> np.ndarray:
         """Epsilon-greedy actions on Q (plus the priority factor where the algo has one)."""
@@ -80,12 +81,27 @@ class Learner:
         cfg = self.config
         if not self.flags.replay or len(self.buffer) < cfg.learning_starts:
             return
+        if self._value_init_pending:
+            self._init_values()
         self._steps_since_update += new_steps
         while self._steps_since_update >= cfg.train_frequency:
             self._steps_since_update -= cfg.train_frequency
             for _ in range(cfg.gradient_steps):
                 batch = self.buffer.sample(cfg.batch_size)
                 self.last_loss = self._update(batch, double_q=self.flags.double_q)
+
+    def _init_values(self) -> None:
+        """`value_init="survival"`: every network's output biases := mean(r) / (1 - gamma) over
+        the memory's non-terminal transitions (once, before the first update)."""
+        self._value_init_pending = False
+        n = len(self.buffer)
+        rewards = self.buffer.rewards[:n][self.buffer.terminated[:n] == 0]
+        if rewards.size == 0:  # every transition ended an episode: nothing to go on from
+            return
+        value = float(rewards.mean()) / (1.0 - self.config.gamma)
+        with torch.no_grad():
+            for net in {self.q_net, self.target_net, self.policy_net}:
+                net.layers[-1].bias.fill_(value)  # in place: the flat vector's views stay
 
     def sync_target(self, global_step: int, new_steps: int, episodes_ended: range) -> None:
         """Copy the online weights into the target network when a sync interval (in env steps
@@ -128,6 +144,7 @@ class Learner:
             "buffer": self.buffer.state_dict(),
             "rng_numpy": self.rng.bit_generator.state,
             "rng_torch": torch.get_rng_state(),
+            "value_init_pending": self._value_init_pending,
         }
         if self.policy_net is not self.q_net:
             state["online_network"] = self.q_net.state_dict()
@@ -142,3 +159,4 @@ class Learner:
         self.buffer.load_state_dict(training["buffer"])
         self.rng.bit_generator.state = training["rng_numpy"]
         torch.set_rng_state(training["rng_torch"])
+        self._value_init_pending = bool(training.get("value_init_pending", False))
