@@ -8,7 +8,10 @@ timed in alternating rounds of `--seconds` each, with the actions a policy in tr
 (uniformly random by default: epsilon = 1; `--policy priority`: the priority rule's steering).
 A step counts the transitions it returns, not the reset steps of next-step autoreset. The
 in-process env (a SyncVectorEnv of one: what `--num-envs 1` trains on) is timed in the same
-rounds as a reference. Medians over rounds; the load average is printed (the machine may be shared).
+rounds as a reference, and so are two in-process envs in two processes that never talk to each
+other: their summed rate over one in-process env is what the machine's cores give two SUMOs at
+all, the ceiling of any worker scheme (a VM's vCPUs may share a physical core or its caches).
+Medians over rounds; the load average is printed (the machine may be shared).
 
 `--learner` puts a DQN learner (tuned profile) between the steps, as training does:
 it acts, stores and learns every step, and the 2-worker env is also timed with the learner
@@ -22,6 +25,7 @@ could do; today it learns between steps, the workers idle).
 from __future__ import annotations
 
 import argparse
+import multiprocessing as mp
 import os
 import statistics
 import time
@@ -44,6 +48,60 @@ def time_vector(vec, seconds: float, rng: np.random.Generator, policy) -> float:
         steps += int((~resetting).sum())
         resetting = terminated | truncated
     return steps / (time.perf_counter() - t0)
+
+
+def make_policy(kind: str, n_actions: int, n_sensors: int):
+    """The actions of a policy in training: uniformly random, or the priority rule's steering."""
+    from memphis_sumo.agents.priority import priority_actions
+
+    def policy(obs, rng):
+        if kind == "priority":
+            return priority_actions(np.asarray(obs)[:, :n_sensors])
+        return rng.integers(0, n_actions, size=len(obs))
+
+    return policy
+
+
+def _independent_loop(conn, scenario: str, policy_args: tuple[str, int, int]) -> None:
+    """A process that times its own in-process env on request ((seconds, seed) -> steps/s)."""
+    from memphis_sumo.scenario import load_scenario, make_env
+
+    loaded = load_scenario(Path(scenario))
+    vec = gym.vector.SyncVectorEnv([lambda: make_env(loaded, random_spawn=True)])
+    policy = make_policy(*policy_args)
+    time_vector(vec, 1.0, np.random.default_rng(0), policy)  # warm-up
+    conn.send("ready")
+    while (request := conn.recv()) is not None:
+        seconds, seed = request
+        conn.send(time_vector(vec, seconds, np.random.default_rng(seed), policy))
+    vec.close()
+
+
+class IndependentPair:
+    """Two processes, each stepping its own in-process env, timed at the same time; no IPC
+    while they run. `rate()` is their summed env steps/s."""
+
+    def __init__(self, scenario: Path, policy_args: tuple[str, int, int]) -> None:
+        ctx = mp.get_context("spawn")
+        self.conns, self.procs = [], []
+        for _ in range(2):
+            parent, child = ctx.Pipe()
+            proc = ctx.Process(target=_independent_loop, args=(child, str(scenario), policy_args))
+            proc.start()
+            self.conns.append(parent)
+            self.procs.append(proc)
+        for conn in self.conns:
+            conn.recv()
+
+    def rate(self, seconds: float, seed: int) -> float:
+        for k, conn in enumerate(self.conns):
+            conn.send((seconds, seed + k))
+        return sum(conn.recv() for conn in self.conns)
+
+    def close(self) -> None:
+        for conn, proc in zip(self.conns, self.procs, strict=True):
+            conn.send(None)
+            proc.join()
 
 
 def time_learning(vec, seconds: float, learner, overlap: bool = False) -> float:
@@ -83,7 +141,6 @@ def main() -> None:
     parser.add_argument("--learner", action="store_true", help="a DQN learner between steps")
     args = parser.parse_args()
 
-    from memphis_sumo.agents.priority import priority_actions
     from memphis_sumo.scenario import load_scenario, make_env, make_traffic_vector_env
 
     scenario = load_scenario(args.scenario)
@@ -93,11 +150,8 @@ def main() -> None:
     obs_size = int(probe.observation_space.shape[0])
     probe.close()
 
-    def policy(obs, rng):
-        if args.policy == "priority":
-            return priority_actions(np.asarray(obs)[:, :n_sensors])
-        return rng.integers(0, n_actions, size=len(obs))
-
+    policy_args = (args.policy, n_actions, n_sensors)
+    policy = make_policy(*policy_args)
     vecs = {
         "in-process": gym.vector.SyncVectorEnv([lambda: make_env(scenario, random_spawn=True)]),
         "1 worker": make_traffic_vector_env(scenario, 1, seed=0, random_spawn=True),
@@ -120,12 +174,16 @@ def main() -> None:
         timers["2 workers, overlapped"] = lambda vec, rng: time_learning(
             vec, args.seconds, learner, overlap=True
         )
+    # the ceiling: two envs that never talk, side by side (their steps, no learner)
+    vecs["2 independent"] = IndependentPair(args.scenario, policy_args)
+    timers["2 independent"] = lambda pair, rng: pair.rate(args.seconds, int(rng.integers(2**31)))
     rates: dict[str, list[float]] = {k: [] for k in vecs}
     print(f"scenario {scenario.name}, {args.policy} actions, {os.cpu_count()} CPUs")
     print(f"load average before: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
     try:
-        for vec in vecs.values():  # warm-up states cached, first episodes run
-            time_vector(vec, 1.0, np.random.default_rng(0), policy)
+        for key, vec in vecs.items():  # warm-up states cached, first episodes run
+            if key != "2 independent":  # warmed up in its own processes
+                time_vector(vec, 1.0, np.random.default_rng(0), policy)
         keys = list(vecs)
         for r in range(args.rounds):
             rng = np.random.default_rng(r)
@@ -138,9 +196,11 @@ def main() -> None:
     med = {k: statistics.median(v) for k, v in rates.items()}
     print(f"load average after: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
     for k, v in med.items():
-        print(f"{k:>10} env steps/s : {v:.0f}  (median of {args.rounds})")
+        print(f"{k:>13} env steps/s : {v:.0f}  (median of {args.rounds})")
     print(f"2 workers / 1 worker    : {med['2 workers'] / med['1 worker']:.2f}x")
     print(f"2 workers / in-process  : {med['2 workers'] / med['in-process']:.2f}x")
+    ceiling = med["2 independent"] / med["in-process"]
+    print(f"2 independent / in-process: {ceiling:.2f}x (what 2 SUMOs get from these cores)")
     if args.learner:
         print(f"overlapped / 2 workers  : {med['2 workers, overlapped'] / med['2 workers']:.2f}x")
 
