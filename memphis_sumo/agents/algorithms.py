@@ -29,6 +29,8 @@ adopted (both made the best model worse, seeds 0 and 1, 4 min runs): Polyak targ
 linear learning-rate decay. `policy_averaging` (off in both profiles) makes the greedy policy a
 running average of the online weights; with a learning rate of 1e-4 it gives a steadier curve
 on the campus loop but slower learning on the street track set (docs/results/stability).
+`value_init = "survival"` (off in both) starts the output biases at the value of going on for
+ever; with averaging at 1e-3 it steadies the campus curve until ~250k steps (same report).
 """
 
 from __future__ import annotations
