@@ -12,7 +12,7 @@ from memphis_sumo.errors import UserError
 from memphis_sumo.sumo.locate import sumo_home
 from memphis_sumo.track.geo import GeoTransform
 from memphis_sumo.track.netdata import read_net
-from memphis_sumo.track.raster import _flatten, fill_polygons, rasterise_net
+from memphis_sumo.track.raster import _flatten, fill_polygons, polygons_of, rasterise_net
 
 
 @pytest.fixture(scope="module")
@@ -150,3 +150,14 @@ def test_not_a_net(tmp_path):
         read_net(bad)
     with pytest.raises(UserError, match="not found"):
         read_net(tmp_path / "missing.net.xml")
+
+
+def test_a_junction_outline_that_crosses_itself_is_made_valid_for_the_union():
+    """Real OSM junction outlines can cross themselves (tools/game/DRT: GEOS's union then failed
+    with "side location conflict"): the bow tie becomes its two triangles."""
+    bow_tie = np.array([[0, 0], [10, 10], [10, 0], [0, 10]], dtype=float)
+    street = np.array([[5, -2], [15, -2], [15, 12], [5, 12]], dtype=float)
+    parts = polygons_of([], [bow_tie, street])
+    assert all(p.is_valid for p in parts) and set(shapely.get_type_id(parts)) == {3}
+    road = shapely.union_all(parts)
+    assert road.area == pytest.approx(140.0 + 25.0)  # the street plus the triangle outside it

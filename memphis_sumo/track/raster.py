@@ -23,6 +23,7 @@ from memphis_sumo.track.netdata import Lane, NetData, read_net
 log = logging.getLogger(__name__)
 
 DEFAULT_MAX_PIXELS = 400_000_000  # 400 M pixels: ~400 MB as a bool mask
+POLYGON_TYPE_ID = 3  # shapely.GeometryType.POLYGON
 LANE_QUAD_SEGS = 4  # shapely round-cap/join resolution for lane buffers
 # Lanes are buffered this much beyond half their width, so that neighbouring lanes (which
 # share a border exactly) overlap instead of leaving a zero-width sliver that a pixel centre
@@ -160,10 +161,12 @@ def polygons_of(lanes: Sequence[Lane], outlines: Sequence[np.ndarray]):
             np.concatenate(outlines),
             indices=np.repeat(np.arange(len(outlines)), [len(o) for o in outlines]),
         )
-        geoms.append(shapely.polygons(rings))
+        # a real OSM junction's outline may cross itself: made valid, or GEOS's union fails
+        geoms.append(shapely.make_valid(shapely.polygons(rings)))
     if not geoms:
         return np.array([], dtype=object)
-    return shapely.get_parts(np.concatenate(geoms))
+    parts = shapely.get_parts(np.concatenate(geoms))
+    return parts[shapely.get_type_id(parts) == POLYGON_TYPE_ID]  # not make_valid's lines/points
 
 
 def _flatten(polys) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
