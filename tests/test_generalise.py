@@ -86,6 +86,17 @@ def test_bad_options(files):
         assert proc.returncode == 2 and message in proc.stderr, proc.stderr
 
 
+def test_evaluate_only_without_trained_runs_names_the_missing_model(files):
+    tmp, good = files
+    out = tmp / "report"
+    proc = _cli("--train", str(tmp / "set.toml"), "--holdout", str(good), "--no-ppo",
+                "--evaluate-only", "--out", str(out), cwd=tmp)  # fmt: skip
+    assert proc.returncode == 2, proc.stderr
+    [line] = proc.stderr.strip().splitlines()
+    assert "--evaluate-only:" in line and "modified-dqn-seed0/best.pt not found" in line
+    assert not out.exists()
+
+
 def test_tables_give_each_seed_and_the_mean_and_spread():
     rows = [
         {"circuit": "c", "algo": "a", "seed": s, "lap_completion_rate": v, "mean_progress": v,
@@ -118,6 +129,20 @@ def test_a_tiny_run_writes_the_report(files):
     assert (out / "learning_curves.png").is_file()
     report = (out / "report.md").read_text()
     assert "### good" in report and "train --algo modified-dqn --profile tuned" in report
+
+    # the same models on one more held-out circuit: nothing trains again
+    trained = (tmp / "report-runs" / "modified-dqn-seed0" / "best.pt").stat().st_mtime_ns
+    other = _write(
+        tmp / "other.toml", GRID, 'circuit = "random"\nrandom_seed = 2\nlength_m = [400, 2000]'
+    )
+    proc = _cli("--train", str(tmp / "set.toml"), "--holdout", str(good), str(other),
+                "--seeds", "1", "--episodes", "2", "--out", str(out), "--evaluate-only",
+                cwd=tmp)  # fmt: skip
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert (tmp / "report-runs" / "modified-dqn-seed0" / "best.pt").stat().st_mtime_ns == trained
+    rows = json.loads((out / "results.json").read_text())["rows"]
+    assert {r["circuit"] for r in rows} == {"good", "other"}
+    assert "--evaluate-only" in (out / "report.md").read_text()
 
 
 def test_report_commands_name_python_not_this_interpreters_path():

@@ -46,6 +46,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--runs", type=Path, default=None, help="training runs directory (default: OUT-runs)"
     )
+    p.add_argument(
+        "--evaluate-only",
+        action="store_true",
+        help="train nothing: evaluate the models already in --runs (from an earlier "
+        "generalise with the same --seeds), e.g. on more held-out circuits",
+    )
     p.set_defaults(func=run)
 
 
@@ -75,6 +81,7 @@ def run(args: argparse.Namespace) -> int:
         out=args.out,
         ppo=not args.no_ppo,
         runs=args.runs,
+        evaluate_only=args.evaluate_only,
     )
     out = run_generalise(config)
     print(f"wrote {out / 'report.md'}")

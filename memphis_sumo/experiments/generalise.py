@@ -38,6 +38,8 @@ class GeneraliseConfig:
     out: Path = Path("runs/generalise")
     ppo: bool = True
     runs: Path | None = None  # training runs and evaluation JSON (None: <out>-runs)
+    # train nothing: evaluate the runs already in `runs` (e.g. on more held-out circuits)
+    evaluate_only: bool = False
 
 
 def check_inputs(config: GeneraliseConfig) -> list[Any]:
@@ -138,6 +140,21 @@ def _run_side_by_side(cmds: dict[str, list[str]], logs: Path) -> None:
         raise UserError(f"generalise: training failed: {', '.join(failed)}")
 
 
+def _check_trained(config: GeneraliseConfig, runs: Path) -> None:
+    """--evaluate-only: every seed's trained models must be in `runs` (one error naming the
+    first missing file)."""
+    for seed in config.seeds:
+        needed = [runs / f"modified-dqn-seed{seed}" / "best.pt"]
+        if config.ppo:
+            needed.append(runs / f"ppo-seed{seed}" / "ppo.zip")
+        for path in needed:
+            if not path.is_file():
+                raise UserError(
+                    f"--evaluate-only: {path} not found (train first: the same command "
+                    "without --evaluate-only)"
+                )
+
+
 def _evaluate_ours(model: Path, scenario: Path, episodes: int, out_json: Path) -> dict:
     cmd = [
         *_cli(), "evaluate", "--model", str(model), "--scenario", str(scenario),
@@ -217,10 +234,13 @@ def run_generalise(config: GeneraliseConfig) -> Path:
     results: dict[str, Any] = {
         "commands": [], "rows": [], "curves": {}, "maps": {}, "training": [],
     }  # fmt: skip
+    if config.evaluate_only:
+        _check_trained(config, runs)
     for seed in config.seeds:
         cmds = train_commands(config, seed, runs)
         results["commands"] += [_shown(c) for c in cmds.values()]
-        _run_side_by_side(cmds, runs / f"logs-seed{seed}")
+        if not config.evaluate_only:
+            _run_side_by_side(cmds, runs / f"logs-seed{seed}")
         ours_dir = runs / f"modified-dqn-seed{seed}"
         policies = {"modified-dqn": load_policy(ours_dir / "best.pt")}
         results["curves"].setdefault("modified-dqn", []).append(_curve(ours_dir / "episodes.csv"))

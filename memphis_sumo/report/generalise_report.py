@@ -148,6 +148,15 @@ def write_report(directory: Path, config: Any, results: dict[str, Any]) -> None:
         "",
         "## Commands",
         "",
+        *(
+            [
+                "The training commands ran earlier; this report evaluated their models again "
+                "(`generalise --evaluate-only`).",
+                "",
+            ]
+            if getattr(config, "evaluate_only", False)
+            else []
+        ),
         "```",
         *results["commands"],
         "```",
