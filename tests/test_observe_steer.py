@@ -136,6 +136,12 @@ def test_progress_reward_pays_per_metre_forward_and_charges_backward():
         rewards[name] = [env.step(STRAIGHT)[1] for _ in range(3)]
     np.testing.assert_allclose(rewards["forward"], 2.0 * step_m, rtol=0.02)
     np.testing.assert_allclose(rewards["backward"], -2.0 * step_m, rtol=0.02)
+    # the crash step pays the crash penalty alone, not the progress driven into the wall
+    env.reset(options={"pose_m": (pose[0], pose[1], pose[2] + np.pi / 4)})
+    steps = []
+    while not (out := env.step(STRAIGHT))[2]:
+        steps.append(out[1])
+    assert steps and min(steps) > 0.0 and out[1] == env.config.reward_crash
     paper = MemphisTrackEnv(steering="rate")  # the default: +5 a step whichever way
     paper.reset(options={"pose_m": (pose[0], pose[1], pose[2] + np.pi)})
     assert paper.step(STRAIGHT)[1] == 5.0

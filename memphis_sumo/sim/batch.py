@@ -139,9 +139,10 @@ def _step_range(
         state[i, S] = s_new
         istate[i, SEG] = seg
         state[i, PROGRESS] += ds / length_px
-        reward_out[i] = params[P_REWARD_PROGRESS] * ds + (
-            params[P_REWARD_CRASH] if ctype != COLLISION_NONE else params[P_REWARD_STEP]
-        )
+        if ctype != COLLISION_NONE:  # the crash pays its penalty alone, not its progress:
+            reward_out[i] = params[P_REWARD_CRASH]  # with it the street car generalised worse
+        else:
+            reward_out[i] = params[P_REWARD_STEP] + params[P_REWARD_PROGRESS] * ds
     trace_rays(block_index, cone_table, ox, oy, dx, dy, sector, max_range, dist)
     clip_by_obstacles(ox, oy, dx, dy, obstacles, dist)
     inv_range = 1.0 / max_range
