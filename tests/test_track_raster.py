@@ -158,6 +158,8 @@ def test_a_junction_outline_that_crosses_itself_is_made_valid_for_the_union():
     bow_tie = np.array([[0, 0], [10, 10], [10, 0], [0, 10]], dtype=float)
     street = np.array([[5, -2], [15, -2], [15, 12], [5, 12]], dtype=float)
     parts = polygons_of([], [bow_tie, street])
-    assert all(p.is_valid for p in parts) and set(shapely.get_type_id(parts)) == {3}
+    assert all(p.is_valid for p in parts) and set(shapely.get_type_id(parts)) == {
+        shapely.GeometryType.POLYGON
+    }
     road = shapely.union_all(parts)
     assert road.area == pytest.approx(140.0 + 25.0)  # the street plus the triangle outside it

@@ -66,9 +66,10 @@ class TrackEnvConfig:
     reward_step: float = 5.0  # per step without collision
     reward_crash: float = -20.0  # on collision (the episode terminates)
     # plus this per metre of progress along the circuit, minus it per metre driven backwards,
-    # except on the crash step, which pays reward_crash alone (0: the paper's reward). The paper's +5 a step pays a car that turns
-    # round in a wide street as much as one that drives on; a progress reward pays only for
-    # the circuit (the traffic env's [traffic] reward_progress_per_m sets it)
+    # except on the crash step, which pays reward_crash alone (0: the paper's reward). The
+    # paper's +5 a step pays a car that turns round in a wide street as much as one that drives
+    # on; a progress reward pays only for the circuit (the traffic env's [traffic]
+    # reward_progress_per_m sets it)
     reward_progress_per_m: float = 0.0
     # centreline segments searched each side of the last projection (None: enough to cover
     # twice a step's travel on the circuit's shortest stretch)

@@ -154,7 +154,7 @@ def write_report(directory: Path, config: Any, results: dict[str, Any]) -> None:
                 "(`generalise --evaluate-only`).",
                 "",
             ]
-            if getattr(config, "evaluate_only", False)
+            if config.evaluate_only
             else []
         ),
         "```",

@@ -23,7 +23,6 @@ from memphis_sumo.track.netdata import Lane, NetData, read_net
 log = logging.getLogger(__name__)
 
 DEFAULT_MAX_PIXELS = 400_000_000  # 400 M pixels: ~400 MB as a bool mask
-POLYGON_TYPE_ID = 3  # shapely.GeometryType.POLYGON
 LANE_QUAD_SEGS = 4  # shapely round-cap/join resolution for lane buffers
 # Lanes are buffered this much beyond half their width, so that neighbouring lanes (which
 # share a border exactly) overlap instead of leaving a zero-width sliver that a pixel centre
@@ -166,7 +165,8 @@ def polygons_of(lanes: Sequence[Lane], outlines: Sequence[np.ndarray]):
     if not geoms:
         return np.array([], dtype=object)
     parts = shapely.get_parts(np.concatenate(geoms))
-    return parts[shapely.get_type_id(parts) == POLYGON_TYPE_ID]  # not make_valid's lines/points
+    polygon = shapely.get_type_id(parts) == shapely.GeometryType.POLYGON
+    return parts[polygon]  # not the lines or points make_valid may leave
 
 
 def _flatten(polys) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
