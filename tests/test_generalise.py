@@ -107,6 +107,8 @@ def test_tables_give_each_seed_and_the_mean_and_spread():
     assert "### c" in table and "| a | 0 | 1.00 |" in table and "| a | 1 | 0.50 |" in table
     assert "0.75 ± 0.25" in table and "2.00 ± 0.00" in table  # NaN crash rate left out
     assert all(x != x for x in mean_spread([float("nan")]))
+    one = circuit_tables([{**rows[0], "algo": "scripted driver", "seed": "-"}])
+    assert "| scripted driver | - | 1.00 |" in one and "mean ± sd" not in one  # no spread of one
 
 
 @pytest.mark.slow
@@ -121,7 +123,7 @@ def test_a_tiny_run_writes_the_report(files):
     assert {(r["algo"], r["episodes"]) for r in results["rows"]} == {
         ("modified-dqn", 2),
         ("ppo", 2),
-        ("scripted driver (pure pursuit)", 2),
+        ("scripted driver", 2),
     }
     scripted = next(r for r in results["rows"] if r["algo"].startswith("scripted"))
     assert scripted["lap_completion_rate"] == 1.0  # the held-out grid is feasible

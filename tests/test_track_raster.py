@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import gzip
+
 import numpy as np
 import pytest
 import shapely
@@ -150,6 +152,20 @@ def test_not_a_net(tmp_path):
         read_net(bad)
     with pytest.raises(UserError, match="not found"):
         read_net(tmp_path / "missing.net.xml")
+    broken = tmp_path / "broken.net.xml.gz"
+    broken.write_bytes(gzip.compress(b"<net/>")[:-6])  # cut short
+    with pytest.raises(UserError, match="broken.net.xml.gz: not a SUMO net"):
+        read_net(broken)
+
+
+def test_a_gzipped_net_reads_as_the_plain_one(a10kw, tmp_path):
+    """SUMO reads .net.xml.gz as is (its own scenarios ship them, e.g. tools/game/fkk_in)."""
+    plain = sumo_home() / "tools" / "game" / "A10KW" / "osm.net.xml"
+    packed = tmp_path / "osm.net.xml.gz"
+    packed.write_bytes(gzip.compress(plain.read_bytes()))
+    net = read_net(packed)
+    assert net.edges.keys() == a10kw.edges.keys()
+    assert len(net.edges) > 100
 
 
 def test_a_junction_outline_that_crosses_itself_is_made_valid_for_the_union():

@@ -5,8 +5,8 @@ yaw rate pure pursuit gives. With the paper's steering it turns LEFT or RIGHT wh
 more than half the car's yaw rate. With "rate" steering (`steer_levels > 0`) it steps the
 car's yaw-rate level toward the wanted one (it mirrors the level: the env starts every
 episode at 0 and changes it only by its actions). It shows that a circuit is drivable with
-the env's settings (the feasibility test laps every circuit from 20 random spawns) and gives a
-baseline for the agents.
+the env's settings and gives a baseline for the agents; `envs.planner` adds a look-ahead to it
+for the feasibility checks (where it would crash, on narrow streets, it steers around).
 """
 
 from __future__ import annotations

@@ -1,8 +1,10 @@
-"""Feasibility: can the env's scripted driver (pure pursuit) lap a scenario's tracks?
+"""Feasibility: can the env's scripted driver lap a scenario's tracks?
 
 A learning result means nothing on a track no driver could lap, so every training and held-out
-circuit is checked with `lap_counts` (random spawns, seeded) before it is trusted. The driver
-and its episode loop are `envs.pure_pursuit`'s; this module only walks a scenario's tracks.
+circuit is checked with `lap_counts` (random spawns, seeded) before it is trusted. The driver is
+`envs.planner.Planner` (pure pursuit, with a look-ahead in the env's own kernel that steers
+around the crashes pure pursuit would have), its episode loop `envs.pure_pursuit`'s; this module
+only walks a scenario's tracks.
 """
 
 from __future__ import annotations
@@ -25,8 +27,9 @@ class Feasibility:
 
 
 def lap_counts(scenario: Any, episodes: int = 20, seed: int = 1000) -> list[Feasibility]:
-    """Pure pursuit from `episodes` random spawns on each track of a scenario or track set."""
-    from memphis_sumo.envs.pure_pursuit import PurePursuit, drive_episodes
+    """The scripted driver from `episodes` random spawns on each track of a scenario or track set."""
+    from memphis_sumo.envs.planner import Planner
+    from memphis_sumo.envs.pure_pursuit import drive_episodes
     from memphis_sumo.envs.track_env import MemphisTrackEnv
     from memphis_sumo.scenario.files import TrackSet, load_scenario
 
@@ -37,7 +40,7 @@ def lap_counts(scenario: Any, episodes: int = 20, seed: int = 1000) -> list[Feas
     for track_scenario in scenarios:
         config = track_scenario.env_config()
         env = MemphisTrackEnv(config=config, random_spawn=True, max_steps=100_000)
-        infos = drive_episodes(env, PurePursuit.for_env(env), episodes, seed)
+        infos = drive_episodes(env, Planner.for_env(env), episodes, seed)
         env.close()
         ok = [bool(i["lap_completed"]) and not bool(i["collision"]) for i in infos]
         failures = tuple(

@@ -283,7 +283,7 @@ def run_generalise(config: GeneraliseConfig) -> Path:
         results["rows"].append(
             {
                 "circuit": name,
-                "algo": "scripted driver (pure pursuit)",
+                "algo": "scripted driver",
                 "seed": "-",
                 "lap_completion_rate": scripted.laps / scripted.episodes,
                 "mean_progress": scripted.mean_progress,

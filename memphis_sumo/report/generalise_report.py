@@ -46,6 +46,8 @@ def circuit_tables(rows: list[dict[str, Any]]) -> str:
                     f"| {algo} | {r['seed']} | {_f(r['lap_completion_rate'])} | "
                     f"{_f(r['mean_progress'])} | {_f(r['crashes_per_km'])} |"
                 )
+            if len(runs) == 1:  # one run (the scripted driver): no spread to show
+                continue
             cells = [
                 mean_spread([r[k] for r in runs])
                 for k in ("lap_completion_rate", "mean_progress", "crashes_per_km")
@@ -122,8 +124,9 @@ def write_report(directory: Path, config: Any, results: dict[str, Any]) -> None:
         "PPO is Stable-Baselines3's PPO with its default hyperparameters on 8 copies of the "
         "same track-set env; it is evaluated in-process by the same episode runner "
         "(`agents.evaluate.evaluate_policy`) on the same spawn seeds as `evaluate`. The "
-        "scripted driver (`envs/pure_pursuit.py`, the env's own controls, same spawns) is the "
-        "feasibility reference: a circuit it cannot lap proves nothing.",
+        "scripted driver (`envs/planner.py`: pure pursuit with a look-ahead in the env's own "
+        "kernel; the env's own controls, same spawns) is the feasibility reference: a circuit "
+        "it cannot lap proves nothing.",
         "",
         "## Training",
         "",

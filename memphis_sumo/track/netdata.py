@@ -8,6 +8,7 @@ netconvert marked, not guessed from junction ids.
 
 from __future__ import annotations
 
+import gzip
 import hashlib
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
@@ -122,11 +123,17 @@ def _floats(text: str | None, n: int) -> tuple[float, ...]:
 
 
 def read_net(path: Path) -> NetData:
-    """Parse a SUMO net; a missing file or one that is not a SUMO net is a UserError naming it."""
+    """Parse a SUMO net (plain or gzipped, as SUMO reads both); a missing file or one that is
+    not a SUMO net is a UserError naming it."""
     path = Path(path)
     if not path.is_file():
         raise UserError(f"{path}: net file not found")
     data = path.read_bytes()
+    if data[:2] == b"\x1f\x8b":  # gzip's magic bytes: SUMO's scenarios ship .net.xml.gz
+        try:
+            data = gzip.decompress(data)
+        except (OSError, EOFError) as exc:
+            raise UserError(f"{path}: not a SUMO net (a broken gzip file: {exc})") from None
     try:
         root = ET.fromstring(data)
     except ET.ParseError as exc:

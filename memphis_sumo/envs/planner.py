@@ -1,0 +1,129 @@
+"""A scripted driver that looks ahead: pure pursuit, unless the env's own kernel says it will crash.
+
+Pure pursuit (`envs.pure_pursuit`) follows a smoothed centreline and cuts the inner corner of a
+tight turn; on narrow streets that is a crash. At every step this driver first drives a copy of
+the car `HORIZON_STEPS` ahead with pure pursuit, in the env's own kernel (same kinematics,
+footprint test and progress: `sim.batch.batch_step`). If that copy survives, it takes pure
+pursuit's action. If not, it tries a batch of steering plans the same way and takes the first
+action of the one that survives longest, then scores best. A plan steps the steering toward
+one level, holds it for k steps, then steps toward a second level: swinging wide before a
+hairpin is such a plan. It knows the track, so it proves a circuit drivable with the env's
+controls; it is not a baseline for a learner that sees only its rays.
+"""
+
+from __future__ import annotations
+
+import copy
+import itertools
+
+import numpy as np
+
+from memphis_sumo.envs.actions import LEFT, RIGHT, STRAIGHT
+from memphis_sumo.envs.pure_pursuit import PurePursuit
+from memphis_sumo.sim import batch
+from memphis_sumo.sim.world import CarWorld
+
+HORIZON_STEPS = 15  # 3 s at dt 0.2: 24 m at 8 m/s, several turning radii
+HOLD_STEPS = (1, 3, 6)  # how long a plan holds its first level before its second
+OFFSET_WEIGHT = 0.5  # score = progress - this x distance from the centreline (both in pixels)
+
+
+def _plans(levels: int) -> np.ndarray:
+    """(P, 3) int plans (first level, hold steps, second level). The paper's steering has no
+    levels: there a "level" is the action held (+1 LEFT, -1 RIGHT, 0 STRAIGHT)."""
+    span = range(-max(levels, 1), max(levels, 1) + 1)
+    return np.array(list(itertools.product(span, HOLD_STEPS, span)), dtype=np.int64)
+
+
+class Planner:
+    """act_info(info) -> LEFT | RIGHT | STRAIGHT for the car of a MemphisTrackEnv (its world's
+    car 0): pure pursuit's action when a copy driven by it survives `horizon` steps, else the
+    first action of the best plan."""
+
+    def __init__(self, world: CarWorld, pursuit: PurePursuit, horizon: int = HORIZON_STEPS):
+        self.world = world
+        self.pursuit = pursuit
+        self.scout = copy.copy(pursuit)  # pure pursuit for the copy ahead (its own hint, level)
+        self.horizon = int(horizon)
+        self.levels = int(world.kernel_params[batch.P_STEER_LEVELS])
+        self.plans = _plans(self.levels)
+        self.sim = CarWorld(world.track, world.params, len(self.plans))  # maps are shared
+        self.ahead = CarWorld(world.track, world.params, 1)  # `horizon` steps ahead, if valid
+        self._ahead_valid = False
+        self.searched = 0  # decisions where pure pursuit would have crashed (diagnostics)
+
+    @classmethod
+    def for_env(cls, env, horizon: int = HORIZON_STEPS) -> Planner:
+        """The driver for a MemphisTrackEnv (it reads the env's car state at every step)."""
+        return cls(env.unwrapped.world, PurePursuit.for_env(env.unwrapped), horizon)
+
+    def reset(self) -> None:
+        self.pursuit.reset()
+        self._ahead_valid = False
+
+    def act_info(self, info: dict) -> int:
+        """The action for the car's state now (read from the env's world; `info` for the pose)."""
+        if not self._ahead_valid:  # a new episode, or the last action was not pure pursuit's
+            self.pursuit._level = int(self.world.istate[0, batch.STEER])  # it mirrors the car
+            self.scout._hint, self.scout._level = self.pursuit._hint, self.pursuit._level
+            self.ahead.state[:] = self.world.state[0]
+            self.ahead.istate[:] = self.world.istate[0]
+            steps = self.horizon
+        else:  # the copy is horizon - 1 steps ahead of the car now: one more
+            steps = 1
+        action = self.pursuit.act_info(info)
+        self._ahead_valid = self._scout(steps)
+        if self._ahead_valid:
+            return action
+        self.searched += 1
+        return int(self._first_actions()[self._best()])
+
+    def _scout(self, steps: int) -> bool:
+        """Drive the copy `steps` more steps with pure pursuit; False if it leaves the road.
+        (Deterministic: what the copy meets is what the car meets if it follows pure pursuit.)"""
+        ahead = self.ahead
+        for _ in range(steps):
+            ahead.actions[0] = self.scout.act(*ahead.pose_m(0))
+            ahead.step(ahead.actions)
+            if ahead.istate[0, batch.CTYPE] != batch.COLLISION_NONE:
+                return False
+        return True
+
+    def _first_actions(self) -> np.ndarray:
+        return self._actions_toward(self.plans[:, 0], self.world.istate[0, batch.STEER])
+
+    def _actions_toward(self, target: np.ndarray, level: np.ndarray | int) -> np.ndarray:
+        """The action that moves each car's steering one step toward `target`."""
+        if self.levels <= 0:  # the paper's car: the target is the action itself
+            return np.where(target > 0, LEFT, np.where(target < 0, RIGHT, STRAIGHT))
+        return np.where(target > level, LEFT, np.where(target < level, RIGHT, STRAIGHT))
+
+    def _best(self) -> int:
+        """Index of the plan that survives longest, then scores best (first one on ties): the
+        score is progress along the circuit less OFFSET_WEIGHT x the distance from the
+        centreline where the plan ends (so it keeps to the street rather than a wide junction's
+        corner, from where the way on may take longer than the horizon)."""
+        sim, w = self.sim, self.world
+        sim.state[:] = w.state[0]
+        sim.istate[:] = w.istate[0]
+        start = sim.state[0, batch.PROGRESS]
+        survived = np.zeros(len(self.plans), dtype=np.int64)
+        score = np.zeros(len(self.plans))
+        alive = np.ones(len(self.plans), dtype=bool)
+        for t in range(self.horizon):
+            holding = t < self.plans[:, 1]
+            target = np.where(holding, self.plans[:, 0], self.plans[:, 2])
+            sim.actions[:] = self._actions_toward(target, sim.istate[:, batch.STEER])
+            sim.step(sim.actions)
+            alive &= sim.istate[:, batch.CTYPE] == batch.COLLISION_NONE
+            survived += alive
+            if not alive.any():
+                break
+            s_px = sim.state[:, batch.S]
+            offset = np.hypot(
+                sim.state[:, batch.X] - np.interp(s_px, w.cum_s_px, w.centre_x_px),
+                sim.state[:, batch.Y] - np.interp(s_px, w.cum_s_px, w.centre_y_px),
+            )
+            progress_px = (sim.state[:, batch.PROGRESS] - start) * w.length_px
+            score = np.where(alive, progress_px - OFFSET_WEIGHT * offset, score)
+        return int(np.lexsort((-score, -survived))[0])
