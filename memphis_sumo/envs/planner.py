@@ -64,8 +64,9 @@ class Planner:
     def act_info(self, info: dict) -> int:
         """The action for the car's state now (read from the env's world; `info` for the pose)."""
         if not self._ahead_valid:  # a new episode, or the last action was not pure pursuit's
-            self.pursuit._level = int(self.world.istate[0, batch.STEER])  # it mirrors the car
-            self.scout._hint, self.scout._level = self.pursuit._hint, self.pursuit._level
+            level = int(self.world.istate[0, batch.STEER])
+            self.pursuit.sync(level)
+            self.scout.sync(level, self.pursuit.hint)
             self.ahead.state[:] = self.world.state[0]
             self.ahead.istate[:] = self.world.istate[0]
             steps = self.horizon

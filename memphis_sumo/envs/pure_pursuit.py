@@ -83,6 +83,18 @@ class PurePursuit:
         self._hint = -1
         self._level = 0
 
+    @property
+    def hint(self) -> int:
+        """The centreline segment its progress search starts from (-1: search all)."""
+        return self._hint
+
+    def sync(self, level: int, hint: int | None = None) -> None:
+        """Mirror the car's steering `level` from now on (another driver may have moved it),
+        and start the progress search at segment `hint` if given."""
+        self._level = int(level)
+        if hint is not None:
+            self._hint = int(hint)
+
     def wanted_yaw_rate(self, x_m: float, y_m: float, heading_rad: float) -> float:
         """Pure pursuit's yaw rate [rad/s] toward the aim point (positive = left)."""
         s, self._hint = progress_kernel(self._cx, self._cy, self._s, x_m, y_m, self._hint, 16)
