@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import gymnasium
@@ -186,3 +187,33 @@ def test_gymnasium_make_on_the_campus_loop(campus):
     assert r == 5.0 and not term
     env.close()
     check_env(gymnasium.make("MemphisTrack-v0", track=campus, render_mode="rgb_array").unwrapped)
+
+
+def test_random_spawns_skip_places_where_the_car_does_not_fit():
+    """Where the road is too tight for the car's footprint (here a wall across a stretch of
+    the circuit) no episode starts; elsewhere the spawns are the same, in the same order."""
+    track = ensure_track()
+    circuit = track.circuit
+    blocked_m = (200.0, 500.0)
+    mask = track.mask.copy()
+    for s in np.arange(*blocked_m, 0.25):  # block the centreline's pixels along the stretch
+        x, y, _ = circuit.pose_at(np.array([s]))[0]
+        col, row = track.transform.xy_to_px(np.array([x]), np.array([y]))
+        mask[int(row[0]) - 1 : int(row[0]) + 2, int(col[0]) - 1 : int(col[0]) + 2] = False
+    walled = dataclasses.replace(track, mask=mask)
+
+    def spawns(t):
+        env = MemphisTrackEnv(track=t, random_spawn=True)
+        out = []
+        for episode in range(60):
+            _, info = env.reset(seed=7 if episode == 0 else None)
+            out.append((round(info["x_m"], 3), round(info["y_m"], 3), info["collision"]))
+        return out
+
+    free, kept = spawns(track), spawns(walled)
+    assert not any(c for *_, c in kept)  # no episode started in the wall
+    s_of = {(x, y): float(np.ravel(circuit.project(x, y)[0])[0]) for x, y, _ in free}
+    inside = [p for p in free if blocked_m[0] - 5 < s_of[p[:2]] < blocked_m[1] + 5]
+    assert inside  # the free track does spawn there
+    outside = [p for p in free if p not in inside]
+    assert kept[: len(outside)] == outside  # the others, unchanged and in order

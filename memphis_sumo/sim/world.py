@@ -15,6 +15,7 @@ import numpy as np
 
 from memphis_sumo.errors import UserError
 from memphis_sumo.sim import batch
+from memphis_sumo.sim.collision import footprint_hits_mask
 from memphis_sumo.sim.maps import cached_track_maps
 from memphis_sumo.sim.progress import progress_kernel
 from memphis_sumo.sim.rays import EMPTY_OBSTACLES
@@ -169,6 +170,24 @@ class CarWorld:
             self.istate,
         )
 
+    def fits_at_s(self, s_m: np.ndarray) -> np.ndarray:
+        """(n,) bool: does the car's footprint, on the centreline at arc lengths s_m and heading
+        along it, clear the road's edges?"""
+        poses = self.track.circuit.pose_at(np.asarray(s_m, dtype=np.float64))
+        col, row = self.track.transform.xy_to_px(poses[:, 0], poses[:, 1])
+        p = self.kernel_params
+        hl, hw = p[batch.P_HALF_LENGTH_PX], p[batch.P_HALF_WIDTH_PX]
+        index, clearance, runs = self.maps.block_index, self.maps.clear, self.maps.run
+        return np.array(
+            [
+                not footprint_hits_mask(
+                    index, clearance, runs, x, y, math.cos(h), -math.sin(h), hl, hw
+                )
+                for x, y, h in zip(col, row, poses[:, 2], strict=True)
+            ],
+            dtype=bool,
+        )
+
     # -- stepping -----------------------------------------------------------------------------
     def step(self, actions: np.ndarray, obstacles: np.ndarray = EMPTY_OBSTACLES) -> None:
         """One fused kernel call for all cars; results in self.obs, self.reward, self.state/istate."""
@@ -208,6 +227,9 @@ class CarWorld:
         return rays.astype(np.float64) * self.params.max_range_px
 
 
+MAX_POOL_DRAWS = 100  # pools of random spawns drawn before a circuit is found to have no room
+
+
 class SpawnPool:
     """Spawn poses on a world's circuit, drawn `size` at a time from the caller's RNG (a draw
     costs tens of microseconds whatever its size). `clear()` after reseeding the RNG, so the same
@@ -245,9 +267,23 @@ class SpawnPool:
         return self._s_m[picked]
 
     def _draw(self, n: int, rng: np.random.Generator) -> slice:
-        """Where the next n spawns lie in the pool, drawing a new pool when it runs out."""
+        """Where the next n spawns lie in the pool, drawing a new pool when it runs out. A pool
+        keeps only the draws where the car fits: where the centreline pivots at a junction a
+        pose on it can overlap the road's edge, and an episode would start in a crash. (On a
+        circuit without such places the pool is every draw, in order.)"""
         if self._s_m is None or self._next + n > len(self._s_m):
-            self._s_m = self.world.track.circuit.spawn_s(max(self.size, n), rng, True)
+            pool = np.empty(0)
+            for _ in range(MAX_POOL_DRAWS):
+                s_m = self.world.track.circuit.spawn_s(max(self.size, n), rng, True)
+                pool = np.concatenate([pool, s_m[self.world.fits_at_s(s_m)]])
+                if len(pool) >= n:
+                    break
+            else:
+                raise UserError(
+                    f"track {self.world.track.name!r}: the car fits nowhere on its circuit "
+                    f"({MAX_POOL_DRAWS * self.size} random spawns tried)"
+                )
+            self._s_m = pool
             self._poses = None
             self._next = 0
         self._next += n
