@@ -29,8 +29,11 @@ TEMPLATE = ROOT / "scenarios" / "holdout" / "osm_drt_s1.toml"
 EVAL_SEED = 20_000  # the evaluate command's default spawns
 
 
-def scenario_text(template: str, net: str, seed: int, name: str) -> str:
-    """The held-out template with its [network] table, loop seed and name replaced."""
+def scenario_text(
+    template: str, net: str, seed: int, name: str, length_m: tuple[float, float] | None = None
+) -> str:
+    """The held-out template with its [network] table, loop seed, name (and loop length range,
+    if given) replaced."""
     if net.startswith("netgen:"):
         _, kind, net_seed = net.split(":")
         source = (ROOT / "scenarios" / "tracks" / f"netgen_{kind}_s1.toml").read_text()
@@ -43,6 +46,9 @@ def scenario_text(template: str, net: str, seed: int, name: str) -> str:
     text = re.sub(r"^net_file = .*$", table, template, count=1, flags=re.M)
     text = re.sub(r"^random_seed = \d+", f"random_seed = {seed}", text, count=1, flags=re.M)
     text = re.sub(r'^name = ".*"', f'name = "{name}"', text, count=1, flags=re.M)
+    if length_m is not None:
+        lo, hi = length_m
+        text = re.sub(r"^length_m = .*$", f"length_m = [{lo:g}, {hi:g}]", text, count=1, flags=re.M)
     return text
 
 
@@ -75,6 +81,13 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=20)
     parser.add_argument("--feasibility-spawns", type=int, default=10)
     parser.add_argument("--template", type=Path, default=TEMPLATE)
+    parser.add_argument(
+        "--length-m",
+        type=float,
+        nargs=2,
+        metavar=("MIN", "MAX"),
+        help="loop lengths (default: the template's)",
+    )
     parser.add_argument("--keep", type=Path, help="directory for the loops' scenario files")
     parser.add_argument("--json", type=Path, help="write the rows here")
     args = parser.parse_args()
@@ -93,7 +106,7 @@ def main() -> None:
             for seed in range(1, args.loops + 1):
                 name = f"probe_{stem}_s{seed}"
                 scenario = where / f"{name}.toml"
-                scenario.write_text(scenario_text(template, net, seed, name))
+                scenario.write_text(scenario_text(template, net, seed, name, args.length_m))
                 row: dict = {"net": net, "loop_seed": seed, "scenario": str(scenario)}
                 try:
                     track = ensure_track(load_scenario(scenario).env_config().track)
