@@ -26,7 +26,6 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 TEMPLATE = ROOT / "scenarios" / "holdout" / "osm_drt_s1.toml"
-EVAL_SEED = 20_000  # the evaluate command's default spawns
 
 
 def scenario_text(
@@ -52,23 +51,15 @@ def scenario_text(
     return text
 
 
-def lap_rate_of_model(model: Path, scenario: Path, episodes: int) -> dict:
-    """evaluate's summary (lap_completion_rate, mean_progress, ...) of one model on one loop."""
-    from memphis_sumo.agents.checkpoint import load_policy
-    from memphis_sumo.agents.evaluate import evaluate_policy, summarise
-    from memphis_sumo.scenario.factories import make_env
-
-    if model.suffix == ".zip":  # the SB3 PPO baseline's model (experiments.ppo_baseline)
+def load_model(model: Path):
+    """Our checkpoint (best.pt), or the SB3 PPO baseline's model (ppo.zip)."""
+    if model.suffix == ".zip":
         from memphis_sumo.experiments.ppo_baseline import PPOPolicy
 
-        policy = PPOPolicy(model)
-    else:
-        policy = load_policy(model)
-    env = make_env(scenario, random_spawn=True)
-    try:
-        return summarise(evaluate_policy(policy, env, episodes, EVAL_SEED))
-    finally:
-        env.close()
+        return PPOPolicy(model)
+    from memphis_sumo.agents.checkpoint import load_policy
+
+    return load_policy(model)
 
 
 def main() -> None:
@@ -93,10 +84,12 @@ def main() -> None:
     args = parser.parse_args()
     from memphis_sumo.errors import UserError
     from memphis_sumo.experiments.feasibility import lap_counts
+    from memphis_sumo.experiments.generalise import evaluate_on
     from memphis_sumo.scenario.files import load_scenario
     from memphis_sumo.track import ensure_track
 
     template = args.template.read_text()
+    policies = {m: load_model(m) for m in args.models}
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         where = args.keep or Path(tmp)
@@ -120,8 +113,8 @@ def main() -> None:
                 row["driver"] = driver.laps / driver.episodes
                 if driver.laps == driver.episodes:
                     row["models"] = {
-                        str(m): lap_rate_of_model(m, scenario, args.episodes)["lap_completion_rate"]
-                        for m in args.models
+                        str(m): evaluate_on(policy, scenario, args.episodes)["lap_completion_rate"]
+                        for m, policy in policies.items()
                     }
                 rows.append(row)
                 rates = " ".join(f"{v:.2f}" for v in row.get("models", {}).values())

@@ -167,7 +167,9 @@ def _evaluate_ours(model: Path, scenario: Path, episodes: int, out_json: Path) -
     return {"command": _shown(cmd), **json.loads(out_json.read_text())}
 
 
-def _evaluate_policy(policy: Any, scenario: Path, episodes: int) -> dict:
+def evaluate_on(policy: Any, scenario: Path, episodes: int) -> dict:
+    """`evaluate`'s summary of `policy` on one scenario, in-process: `episodes` greedy episodes
+    from the evaluation spawns (EVAL_SEED + k)."""
     from memphis_sumo.agents.evaluate import evaluate_policy, summarise
     from memphis_sumo.scenario import env_factories
 
@@ -264,7 +266,7 @@ def run_generalise(config: GeneraliseConfig) -> Path:
             results["commands"].append(ours["command"])
             summaries = {"modified-dqn": ours}
             if config.ppo:
-                summaries["ppo"] = _evaluate_policy(policies["ppo"], holdout, config.episodes)
+                summaries["ppo"] = evaluate_on(policies["ppo"], holdout, config.episodes)
             for algo, summary in summaries.items():
                 results["rows"].append(
                     {
