@@ -26,11 +26,14 @@ class Feasibility:
     crashes_per_km: float = 0.0
 
 
+LAPS_OF_TIME = 3.0  # an episode gets this many laps' worth of steps to complete one lap
+
+
 def lap_counts(scenario: Any, episodes: int = 20, seed: int = 1000) -> list[Feasibility]:
     """The scripted driver from `episodes` random spawns on each track of a scenario or track set."""
     from memphis_sumo.envs.planner import Planner
     from memphis_sumo.envs.pure_pursuit import drive_episodes
-    from memphis_sumo.envs.track_env import MemphisTrackEnv
+    from memphis_sumo.envs.track_env import MemphisTrackEnv, cached_track
     from memphis_sumo.scenario.files import TrackSet, load_scenario
 
     if isinstance(scenario, (str, Path)):
@@ -39,7 +42,10 @@ def lap_counts(scenario: Any, episodes: int = 20, seed: int = 1000) -> list[Feas
     results = []
     for track_scenario in scenarios:
         config = track_scenario.env_config()
-        env = MemphisTrackEnv(config=config, random_spawn=True, max_steps=100_000)
+        lap_steps = cached_track(config).circuit.length_m / (config.speed_mps * config.dt_s)
+        # a lap takes lap_steps; three laps' time ends an episode that circles without progress
+        max_steps = int(LAPS_OF_TIME * lap_steps) + 100
+        env = MemphisTrackEnv(config=config, random_spawn=True, max_steps=max_steps)
         infos = drive_episodes(env, Planner.for_env(env), episodes, seed)
         env.close()
         ok = [bool(i["lap_completed"]) and not bool(i["collision"]) for i in infos]
