@@ -170,10 +170,10 @@ class CarWorld:
             self.istate,
         )
 
-    def fits_at_s(self, s_m: np.ndarray) -> np.ndarray:
-        """(n,) bool: does the car's footprint, on the centreline at arc lengths s_m and heading
-        along it, clear the road's edges?"""
-        poses = self.track.circuit.pose_at(np.asarray(s_m, dtype=np.float64))
+    def fits(self, poses_m: np.ndarray) -> np.ndarray:
+        """(n,) bool: does the car's footprint at each pose (n, 3: x_m, y_m, heading_rad) clear
+        the road's edges?"""
+        poses = np.asarray(poses_m, dtype=np.float64).reshape(-1, 3)
         col, row = self.track.transform.xy_to_px(poses[:, 0], poses[:, 1])
         p = self.kernel_params
         hl, hw = p[batch.P_HALF_LENGTH_PX], p[batch.P_HALF_WIDTH_PX]
@@ -239,7 +239,7 @@ class SpawnPool:
         self.world = world
         self.size = size
         self._s_m: np.ndarray | None = None  # arc lengths of the drawn spawns
-        self._poses: np.ndarray | None = None  # their poses, made on first `take`
+        self._poses: np.ndarray | None = None  # their poses (x_m, y_m, heading_rad)
         self._next = 0
 
     def clear(self) -> None:
@@ -249,9 +249,7 @@ class SpawnPool:
         """The next n poses (n, 3): x_m, y_m, heading_rad."""
         if not random:
             return self.world.spawn_poses_m(n, rng, False)
-        picked = self._draw(n, rng)
-        if self._poses is None:  # once per draw: one pose costs about as much as the pool
-            self._poses = self.world.track.circuit.pose_at(self._s_m)
+        picked = self._draw(n, rng)  # first: it may draw a new pool
         return self._poses[picked]
 
     def respawn(self, idx: np.ndarray, rng: np.random.Generator, random: bool) -> None:
@@ -272,19 +270,23 @@ class SpawnPool:
         pose on it can overlap the road's edge, and an episode would start in a crash. (On a
         circuit without such places the pool is every draw, in order.)"""
         if self._s_m is None or self._next + n > len(self._s_m):
-            pool = np.empty(0)
+            circuit, draws = self.world.track.circuit, max(self.size, n)
+            kept_s, kept_poses = [], []
             for _ in range(MAX_POOL_DRAWS):
-                s_m = self.world.track.circuit.spawn_s(max(self.size, n), rng, True)
-                pool = np.concatenate([pool, s_m[self.world.fits_at_s(s_m)]])
-                if len(pool) >= n:
+                s_m = circuit.spawn_s(draws, rng, True)
+                poses = circuit.pose_at(s_m)  # one call costs about as much as the pool
+                fits = self.world.fits(poses)
+                kept_s.append(s_m[fits])
+                kept_poses.append(poses[fits])
+                if sum(len(k) for k in kept_s) >= n:
                     break
             else:
                 raise UserError(
                     f"track {self.world.track.name!r}: the car fits nowhere on its circuit "
-                    f"({MAX_POOL_DRAWS * self.size} random spawns tried)"
+                    f"({MAX_POOL_DRAWS * draws} random spawns tried)"
                 )
-            self._s_m = pool
-            self._poses = None
+            self._s_m = np.concatenate(kept_s)
+            self._poses = np.concatenate(kept_poses)
             self._next = 0
         self._next += n
         return slice(self._next - n, self._next)
