@@ -5,7 +5,9 @@ start-up, every run's training and evaluation, the report), on a reduced budget:
 budget per run (a wall-time budget would make the runs depend on the machine's load, so the
 per-run results could not match) with a large --minutes-per-run. "Identical" compares every
 run's results.json entry (training episodes, evaluation summary) and episodes.csv (all columns
-but elapsed_s). Usage:
+but elapsed_s). The last line splits Ray's time: the runs' own training times set a floor (with
+3 seeds, the 9 long DQN-family runs need 5 rounds on 2 CPUs, whatever the scheduler), and the rest is Ray's start-up, the
+runs' evaluations, the report and shut-down. Usage:
 
     python scripts/bench_compare_engines.py [--seeds 3] [--episodes 40] [--max-episode-steps 300]
 """
@@ -47,6 +49,25 @@ def per_run(out: Path) -> list[dict]:
     return rows
 
 
+def training_seconds(out: Path) -> list[float]:
+    """Each run's training wall time (its episodes.csv's last elapsed_s), in compare's order."""
+    runs = json.loads((out / "report" / "results.json").read_text())["runs"]
+    seconds = []
+    for run in runs:
+        csv = (out / "runs" / f"{run['algo']}-{run['seed']}" / "episodes.csv").read_text()
+        seconds.append(float(csv.splitlines()[-1].rsplit(",", 1)[1]))
+    return seconds
+
+
+def fifo_makespan(durations: list[float], cpus: int) -> float:
+    """When the last of `durations` ends if each, in order, starts on the first free CPU (what
+    Tune's FIFO scheduler does with one CPU per trial): the floor the job mix sets."""
+    free = [0.0] * cpus
+    for d in durations:
+        free[free.index(min(free))] += d
+    return max(free)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=int, default=3)
@@ -60,6 +81,8 @@ def main() -> None:
             times[engine] = run_engine(engine, Path(tmp) / engine, args)
             print(f"--engine {engine} finished in {times[engine]:.1f} s", flush=True)
         same = per_run(Path(tmp) / "local") == per_run(Path(tmp) / "ray")
+        local_runs = training_seconds(Path(tmp) / "local")
+        ray_runs = training_seconds(Path(tmp) / "ray")
     runs = 4 * args.seeds
     print(
         f"compare, {runs} runs ({args.episodes} episodes of <= {args.max_episode_steps} steps, "
@@ -67,8 +90,14 @@ def main() -> None:
     )
     print(f"--engine local: {times['local']:.1f} s")
     print(f"--engine ray:   {times['ray']:.1f} s (Ray's start-up included)")
-    print(f"ratio ray/local: {times['ray'] / times['local']:.2f}")
+    print(f"ratio ray/local: {times['ray'] / times['local']:.3f}")
     print(f"per-run results identical: {same}")
+    floor = fifo_makespan(ray_runs, 2)
+    print(
+        f"training alone (local): {sum(local_runs):.1f} s in all; side by side (ray): "
+        f"{sum(ray_runs):.1f} s in all, {floor:.1f} s on the busier of 2 CPUs (first free CPU "
+        f"takes the next run); ray's wall time beyond that: {times['ray'] - floor:.1f} s"
+    )
 
 
 if __name__ == "__main__":
