@@ -1,5 +1,6 @@
 """The Learner's policy averaging (the greedy policy's network is a running average of the
-online one, and both survive a checkpoint round trip) and its survival value init."""
+online one, and both survive a checkpoint round trip), its survival value init and its settled
+learning rate."""
 
 from __future__ import annotations
 
@@ -11,9 +12,9 @@ from memphis_sumo.agents.algorithms import make_config
 from memphis_sumo.agents.learner import Learner
 
 
-def _filled_learner(averaging: float) -> Learner:
+def _filled_learner(averaging: float, **overrides: object) -> Learner:
     config = make_config("dqn", "tuned", learning_starts=8, batch_size=8, train_frequency=1,
-                         policy_averaging=averaging)  # fmt: skip
+                         policy_averaging=averaging, **overrides)  # fmt: skip
     learner = Learner(config, obs_size=7, n_actions=3, seed=0)
     rng = np.random.default_rng(1)
     n = 32
@@ -93,3 +94,30 @@ def test_survival_value_init_happens_once_and_survives_a_checkpoint():
 def test_survival_value_init_needs_a_discount_below_one():
     with pytest.raises(ValueError, match="gamma < 1"):
         make_config("dqn", "tuned", value_init="survival", gamma=1.0)
+
+
+def test_settle_drops_the_learning_rate_once_best_laps_enough():
+    learner = _filled_learner(0.0, settle_lap_rate=0.9, settled_learning_rate=5e-5)
+    learner.settle(0.85)  # best.pt laps too rarely: the tuned rate stays
+    assert learner.optimizer.param_groups[0]["lr"] == pytest.approx(5e-4)
+    before = learner.q_net.flat.clone()
+    learner.learn(1)
+    full_step = float((learner.q_net.flat - before).abs().max())
+    learner = _filled_learner(0.0, settle_lap_rate=0.9, settled_learning_rate=5e-5)
+    learner.settle(0.95)
+    assert learner.optimizer.param_groups[0]["lr"] == pytest.approx(5e-5)
+    before = learner.q_net.flat.clone()
+    learner.learn(1)
+    settled_step = float((learner.q_net.flat - before).abs().max())
+    assert settled_step == pytest.approx(full_step / 10, rel=1e-3)  # Adam's first step ~ lr
+
+
+def test_settle_is_off_by_default():
+    learner = _filled_learner(0.0)
+    learner.settle(1.0)
+    assert learner.optimizer.param_groups[0]["lr"] == pytest.approx(5e-4)
+
+
+def test_settle_lap_rate_outside_0_1_is_rejected():
+    with pytest.raises(ValueError, match="settle_lap_rate"):
+        make_config("dqn", "tuned", settle_lap_rate=1.5)

@@ -10,7 +10,7 @@ import pytest
 import torch
 
 from memphis_sumo.agents.algorithms import make_config
-from memphis_sumo.agents.checkpoint import load_checkpoint, load_policy
+from memphis_sumo.agents.checkpoint import load_checkpoint, load_policy, save_checkpoint
 from memphis_sumo.agents.train import TrainConfig, train
 from memphis_sumo.errors import UserError
 
@@ -85,3 +85,24 @@ def test_refuses_to_overwrite_and_to_resume_a_different_config(tmp_path):
         train(_config("double-dqn", episodes=5), run, cartpole, resume=True, progress_bar=False)
     with pytest.raises(UserError, match="nothing to resume"):
         train(_config(episodes=3), tmp_path / "empty", cartpole, resume=True, progress_bar=False)
+
+
+def test_a_resumed_run_settles_its_learning_rate_when_best_pt_lapped_enough(tmp_path):
+    """settle_lap_rate survives a resume: last.pt keeps best.pt's lap rate (CartPole never
+    laps, so the test writes one into last.pt as a lapping run's would be)."""
+
+    def lr_after(name: str, best_lap_rate: float | None) -> float:
+        run = tmp_path / name
+        config = _config(episodes=12, settle_lap_rate=0.9, settled_learning_rate=1e-5)
+        train(config, run, cartpole, progress_bar=False)
+        if best_lap_rate is not None:
+            last = load_checkpoint(run / "last.pt")
+            last["training"]["best_lap_rate"] = best_lap_rate
+            save_checkpoint(run / "last.pt", last)
+        config = _config(episodes=20, settle_lap_rate=0.9, settled_learning_rate=1e-5)
+        train(config, run, cartpole, resume=True, progress_bar=False)
+        training = load_checkpoint(run / "last.pt")["training"]
+        return training["optimizer"]["param_groups"][0]["lr"]
+
+    assert lr_after("never-lapped", None) == pytest.approx(1e-3)  # the paper profile's rate
+    assert lr_after("lapped", 0.95) == pytest.approx(1e-5)

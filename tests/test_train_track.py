@@ -224,3 +224,22 @@ def test_a_time_budget_counts_the_final_evaluation(tmp_path):
                    make_eval_env=lambda: SlowEnv(make_env()))  # fmt: skip
     assert time.perf_counter() - started < config.max_minutes * 60 + 6.0
     assert (tmp_path / "run" / "best.pt").is_file() and result.elapsed_s < 8.0
+
+
+def test_the_keeper_remembers_the_highest_lap_rate_saved_as_best(tmp_path):
+    """What settle_lap_rate acts on: the lap rate of the models written to best.pt."""
+    from memphis_sumo.agents.priority import PriorityPolicy
+    from memphis_sumo.agents.run_log import EpisodeLog
+    from memphis_sumo.agents.selection import BestModelKeeper
+    from memphis_sumo.envs.track_env import MemphisTrackEnv
+    from memphis_sumo.track.synthetic import ring_track
+
+    env = MemphisTrackEnv(track=ring_track(), random_spawn=True)
+    log = EpisodeLog(tmp_path, None, None)
+    keeper = BestModelKeeper(tmp_path, env, 4, 0, 0, log)
+    assert keeper.best_lap_rate == 0.0
+    keeper.evaluate(PriorityPolicy(7), dict, episode=1, global_step=10)  # the rule laps the ring
+    assert keeper.best_lap_rate == 1.0
+    assert (tmp_path / "best.pt").exists()
+    log.close()
+    keeper.close()

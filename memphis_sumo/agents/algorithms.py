@@ -31,6 +31,8 @@ running average of the online weights; with a learning rate of 1e-4 it gives a s
 on the campus loop but slower learning on the street track set (docs/results/stability).
 `value_init = "survival"` (off in both) starts the output biases at the value of going on for
 ever; with averaging at 1e-3 it steadies the campus curve until ~250k steps (same report).
+`settle_lap_rate` (off in both) cuts the learning rate once best.pt laps that often; the curve
+still falls away afterwards, later and more slowly (same report).
 """
 
 from __future__ import annotations
@@ -115,6 +117,12 @@ class AgentConfig:
     # algorithms only); "zero" (the paper's): torch's default init, from which the Q-values
     # climb there over ~100 target syncs while the policy is trained on them
     value_init: Literal["zero", "survival"] = "zero"
+    # ours: > 0: once a model that laps at least this share of its (confirmed) greedy
+    # evaluation has been saved as best.pt, Adam's learning rate is settled_learning_rate for
+    # the rest of the run, so that later updates move a policy that laps less. 0: off (the
+    # paper: one learning rate throughout)
+    settle_lap_rate: float = 0.0
+    settled_learning_rate: float = 5e-5
 
     @property
     def flags(self) -> UpdateFlags:
@@ -145,6 +153,14 @@ class AgentConfig:
         if not 0.0 <= self.policy_averaging <= 1.0:
             raise ValueError(
                 f"policy_averaging: expected a number in [0, 1], got {self.policy_averaging}"
+            )
+        if not 0.0 <= self.settle_lap_rate <= 1.0:
+            raise ValueError(
+                f"settle_lap_rate: expected a number in [0, 1], got {self.settle_lap_rate}"
+            )
+        if self.settled_learning_rate <= 0:
+            raise ValueError(
+                f"settled_learning_rate: expected > 0, got {self.settled_learning_rate}"
             )
         if any(h < 1 for h in self.hidden_sizes):
             raise ValueError(f"hidden_sizes: expected sizes >= 1, got {self.hidden_sizes}")

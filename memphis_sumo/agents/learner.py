@@ -90,6 +90,14 @@ class Learner:
                 batch = self.buffer.sample(cfg.batch_size)
                 self.last_loss = self._update(batch, double_q=self.flags.double_q)
 
+    def settle(self, best_lap_rate: float) -> None:
+        """`settle_lap_rate`: once best.pt laps that share of its evaluation (`best_lap_rate`),
+        Adam's learning rate is `settled_learning_rate` from then on."""
+        cfg = self.config
+        if cfg.settle_lap_rate > 0 and best_lap_rate >= cfg.settle_lap_rate:
+            for group in self.optimizer.param_groups:
+                group["lr"] = cfg.settled_learning_rate
+
     def _init_values(self) -> None:
         """`value_init="survival"`: every network's output biases := mean(r) / (1 - gamma) over
         the memory's non-terminal transitions (once, before the first update)."""

@@ -98,6 +98,7 @@ def save_last(
     best_score: float,
     history: Any,
     learner_state: dict[str, Any],
+    best_lap_rate: float = 0.0,
 ) -> None:
     """Write last.pt: everything `--resume` needs to continue the run."""
     payload = dict(model)
@@ -108,6 +109,7 @@ def save_last(
         "global_step": counters.global_step,
         "elapsed_s": counters.elapsed_s(),
         "best_score": best_score,
+        "best_lap_rate": best_lap_rate,
         "history": history,
     }
     save_checkpoint(out_dir / "last.pt", payload)

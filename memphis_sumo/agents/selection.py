@@ -45,6 +45,7 @@ class BestModelKeeper:
         log: EpisodeLog,
         best_score: float = -math.inf,
         on_evaluation: Callable[[dict[str, Any]], None] | None = None,
+        best_lap_rate: float = 0.0,
     ) -> None:
         self.path = Path(out_dir) / "best.pt"
         self.eval_env = eval_env
@@ -53,6 +54,8 @@ class BestModelKeeper:
         self.first_seed = first_seed
         self.log = log
         self.best_score = best_score
+        # the highest lap rate of any model written to best.pt (over all its episodes)
+        self.best_lap_rate = best_lap_rate
         self.on_evaluation = on_evaluation
         self._vector_envs: dict[int, gym.vector.VectorEnv | None] = {}  # by cars; None: no twin
         self._track_twins: dict[tuple[int, int], gym.vector.VectorEnv] = {}  # by (track, cars)
@@ -113,6 +116,7 @@ class BestModelKeeper:
         now = score(summary)
         if now > self.best_score or not has_best:
             self.best_score = max(self.best_score, now)
+            self.best_lap_rate = max(self.best_lap_rate, summary["lap_completion_rate"])
             record = payload()
             record["eval"] = {k: v for k, v in summary.items() if k != "per_episode"}
             record["eval"]["episode"] = episode

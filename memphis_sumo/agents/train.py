@@ -168,6 +168,7 @@ def train(
         # log: evaluate for best.pt when due, checkpoint last.pt, progress bar, budgets
         if ended:
             run.after_episodes(policy, model, learner.state_dict())
+            learner.settle(run.keeper.best_lap_rate)  # settle_lap_rate: a smaller step size
             progress.update(run.counters, run.log.last()["reward"], epsilon, run.log.laps)
         run.check_step_budget()
         reset_step = terminated | truncated
@@ -240,12 +241,14 @@ class _Session:
         self.budget = Budget(config.episodes, config.max_minutes, config.max_env_steps)
         self.counters = Counters()
         self.best_score = -math.inf
+        self.best_lap_rate = 0.0
         if self.saved is not None:
             state = self.saved["training"]
             self.counters.episode = int(state["episode"])
             self.counters.global_step = int(state["global_step"])
             self.counters.elapsed_before_s = float(state["elapsed_s"])
             self.best_score = float(state["best_score"])
+            self.best_lap_rate = float(state.get("best_lap_rate", 0.0))  # older runs: none
         self.on_evaluation = on_evaluation
         self.tracker = EpisodeTracker(config.num_envs)
         self.done = self.budget.episodes_done(self.counters)
@@ -284,6 +287,7 @@ class _Session:
             self.log,
             self.best_score,
             self.on_evaluation,
+            self.best_lap_rate,
         )
 
     def reset_envs(self) -> np.ndarray:
@@ -370,7 +374,7 @@ class _Session:
     def _save_last(self, model: Callable[[], dict[str, Any]], learner_state: dict[str, Any]):
         save_last(
             self.out_dir, model(), self.config, self.counters, self.keeper.best_score,
-            self.log.table(), learner_state,
+            self.log.table(), learner_state, self.keeper.best_lap_rate,
         )  # fmt: skip
 
     def finish(
