@@ -5,9 +5,10 @@ start-up, every run's training and evaluation, the report), on a reduced budget:
 budget per run (a wall-time budget would make the runs depend on the machine's load, so the
 per-run results could not match) with a large --minutes-per-run. "Identical" compares every
 run's results.json entry (training episodes, evaluation summary) and episodes.csv (all columns
-but elapsed_s). The last line splits Ray's time: the runs' own training times set a floor (with
-3 seeds, the 9 long DQN-family runs need 5 rounds on 2 CPUs, whatever the scheduler), and the rest is Ray's start-up, the
-runs' evaluations, the report and shut-down. Usage:
+but elapsed_s). The last line splits Ray's time: the runs' own training times set a floor
+(with 3 seeds, the 9 long DQN-family runs need 5 rounds on 2 CPUs, whatever the scheduler), and
+the rest is Ray's start-up, the runs' evaluations, the report and shut-down. This machine's
+speed can swing by a fifth within minutes: one back-to-back pair of runs is one sample. Usage:
 
     python scripts/bench_compare_engines.py [--seeds 3] [--episodes 40] [--max-episode-steps 300]
 """

@@ -96,9 +96,9 @@ def save_last(
     config: Any,
     counters: Counters,
     best_score: float,
+    best_lap_rate: float,
     history: Any,
     learner_state: dict[str, Any],
-    best_lap_rate: float = 0.0,
 ) -> None:
     """Write last.pt: everything `--resume` needs to continue the run."""
     payload = dict(model)

@@ -374,7 +374,7 @@ class _Session:
     def _save_last(self, model: Callable[[], dict[str, Any]], learner_state: dict[str, Any]):
         save_last(
             self.out_dir, model(), self.config, self.counters, self.keeper.best_score,
-            self.log.table(), learner_state, self.keeper.best_lap_rate,
+            self.keeper.best_lap_rate, self.log.table(), learner_state,
         )  # fmt: skip
 
     def finish(
