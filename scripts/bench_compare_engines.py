@@ -35,29 +35,34 @@ def run_engine(engine: str, out: Path, args: argparse.Namespace) -> float:
     return time.perf_counter() - start
 
 
+def run_logs(out: Path) -> list[tuple[dict, list[str]]]:
+    """Each run's results.json entry and its episodes.csv lines, in compare's order."""
+    runs = json.loads((out / "report" / "results.json").read_text())["runs"]
+    return [
+        (
+            run,
+            (out / "runs" / f"{run['algo']}-{run['seed']}" / "episodes.csv")
+            .read_text()
+            .splitlines(),
+        )
+        for run in runs
+    ]
+
+
 def per_run(out: Path) -> list[dict]:
     """Every run's results (results.json entry without its directory, episodes.csv rows)."""
-    runs = json.loads((out / "report" / "results.json").read_text())["runs"]
-    rows = []
-    for run in runs:
-        csv = (out / "runs" / f"{run['algo']}-{run['seed']}" / "episodes.csv").read_text()
-        rows.append(
-            {
-                **{k: v for k, v in run.items() if k != "dir"},
-                "episodes_csv": [line.rsplit(",", 1)[0] for line in csv.splitlines()],
-            }
-        )
-    return rows
+    return [
+        {
+            **{k: v for k, v in run.items() if k != "dir"},
+            "episodes_csv": [line.rsplit(",", 1)[0] for line in lines],  # all but elapsed_s
+        }
+        for run, lines in run_logs(out)
+    ]
 
 
 def training_seconds(out: Path) -> list[float]:
     """Each run's training wall time (its episodes.csv's last elapsed_s), in compare's order."""
-    runs = json.loads((out / "report" / "results.json").read_text())["runs"]
-    seconds = []
-    for run in runs:
-        csv = (out / "runs" / f"{run['algo']}-{run['seed']}" / "episodes.csv").read_text()
-        seconds.append(float(csv.splitlines()[-1].rsplit(",", 1)[1]))
-    return seconds
+    return [float(lines[-1].rsplit(",", 1)[1]) for _, lines in run_logs(out)]
 
 
 def fifo_makespan(durations: list[float], cpus: int) -> float:
