@@ -254,3 +254,27 @@ def test_replay_batches_take_the_fast_path():
     update(net, target, opt, buffer.sample(128), gamma=GAMMA, double_q=False)
     assert not torch.equal(opt.exp_avg, before)  # the flat moments moved: the fast path ran
     assert float(opt.steps[0]) == 1.0
+
+
+@pytest.mark.parametrize("loss", ["mse", "huber"])
+def test_fast_update_matches_torch_with_the_margin_loss_on_expert_rows(loss):
+    """DQfD's large-margin term (algorithms.margin_loss) on a third of the rows: the compiled
+    update moves the parameters as torch's autograd does."""
+    results = []
+    for fast in (True, False):
+        online, target = _nets("log")
+        opt = make_optimizer(online, LR, fast=fast)
+        gen = torch.Generator().manual_seed(5)
+        losses = []
+        for _ in range(30):
+            batch = _batch(gen)._replace(expert=(torch.rand(128, generator=gen) < 0.33).float())
+            step = update if fast else torch_update
+            value = step(
+                online, target, opt, batch, gamma=GAMMA, double_q=False, loss=loss,
+                max_grad_norm=10.0, margin=0.5,
+            )  # fmt: skip
+            losses.append(value.item())
+        results.append((online.flat.clone(), losses))
+    (fast_flat, fast_losses), (ref_flat, ref_losses) = results
+    torch.testing.assert_close(fast_flat, ref_flat, rtol=0, atol=1e-5)
+    np.testing.assert_allclose(fast_losses, ref_losses, rtol=1e-5)

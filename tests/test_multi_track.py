@@ -117,3 +117,15 @@ def test_sumo_prefix_resolves_inside_the_sumo_installation(tmp_path):
     path.write_text('[network]\nnet_file = "sumo:tools/game/A10KW/osm.net.xml"\n')
     scenario = load_scenario(path)
     assert scenario.network.net_file == sumo_home() / "tools/game/A10KW/osm.net.xml"
+
+
+def test_the_agent_table_belongs_to_the_track_set_not_its_tracks(tmp_path):
+    campus = (paths.SCENARIOS_DIR / "campus_loop.toml").read_text()
+    (tmp_path / "campus_loop.toml").write_text(campus + "\n[agent]\nlearning_rate = 1e-4\n")
+    path = tmp_path / "set.toml"
+    path.write_text('tracks = ["campus_loop.toml"]\n')
+    with pytest.raises(UserError, match=r"campus_loop\.toml: \[agent\]: a track of the set"):
+        load_scenario(path)
+    (tmp_path / "campus_loop.toml").write_text(campus)
+    path.write_text('tracks = ["campus_loop.toml"]\n\n[agent]\ndemo_steps = 100\n')
+    assert load_scenario(path).agent == {"demo_steps": 100}

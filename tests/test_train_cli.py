@@ -70,3 +70,42 @@ def test_agent_overrides_apply_to_the_profile_and_are_recorded(tmp_path):
     agent = json.loads((out / "config.json").read_text())["agent"]
     assert agent["learning_rate"] == 2e-4 and agent["loss"] == "mse"
     assert agent["buffer_capacity"] == 500_000  # the rest is the tuned profile
+
+
+def _scenario_with_agent(tmp_path, table: str):
+    """The campus loop scenario with an [agent] table appended."""
+    from memphis_sumo import paths
+
+    path = tmp_path / "campus_agent.toml"
+    path.write_text((paths.SCENARIOS_DIR / "campus_loop.toml").read_text() + "\n[agent]\n" + table)
+    return path
+
+
+def test_a_scenario_agent_table_applies_over_the_profile_and_under_agent_flags(tmp_path):
+    scenario = _scenario_with_agent(tmp_path, "learning_rate = 3e-4\nbatch_size = 64\n")
+    out = tmp_path / "run"
+    argv = ["train", "--algo", "dqn", "--profile", "tuned", "--episodes", "1", "--out", str(out),
+            "--scenario", str(scenario), "--max-episode-steps", "20", "--eval-episodes", "1",
+            "--confirm-episodes", "0", "--agent", "batch_size=32", "--no-progress"]  # fmt: skip
+    assert main(argv) == 0
+    agent = json.loads((out / "config.json").read_text())["agent"]
+    assert agent["learning_rate"] == 3e-4  # the file's
+    assert agent["batch_size"] == 32  # --agent wins over the file
+    assert agent["loss"] == "huber"  # the rest is the tuned profile
+
+
+@pytest.mark.parametrize(
+    ("table", "message"),
+    [
+        ("lerning_rate = 1e-4\n", r"campus_agent\.toml: \[agent\]: unknown key 'lerning_rate'"),
+        ('demo_steps = "many"\n', r"campus_agent\.toml: \[agent\]\.demo_steps: expected an integer"),
+        ('algo = "dqn"\n', r"\[agent\]: algo is chosen by train --algo"),
+    ],
+)  # fmt: skip
+def test_a_bad_scenario_agent_table_is_one_line_naming_the_file(capsys, tmp_path, table, message):
+    import re
+
+    scenario = _scenario_with_agent(tmp_path, table)
+    code, err = _run(capsys, ["train", "--algo", "dqn", "--scenario", str(scenario),
+                              "--out", str(tmp_path / "r"), "--no-progress"])  # fmt: skip
+    assert code == 2 and re.search(message, err) and "\n" not in err

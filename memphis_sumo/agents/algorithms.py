@@ -39,9 +39,9 @@ from __future__ import annotations
 
 import dataclasses
 import os
-from collections.abc import Callable
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
-from typing import Literal, NamedTuple
+from typing import Any, Literal, NamedTuple
 
 import numpy as np
 import torch
@@ -123,6 +123,13 @@ class AgentConfig:
     # paper: one learning rate throughout)
     settle_lap_rate: float = 0.0
     settled_learning_rate: float = 5e-5
+    # ours: > 0: before learning, the scripted driver (envs/planner.py) drives this many steps
+    # on the training tracks; they stay in a memory of their own, make up `demo_share` of every
+    # minibatch, and on them a large-margin loss asks the demonstrated action's Q-value to
+    # beat every other by `demo_margin` (DQfD, Hester et al. 2018). 0: off (the paper: none)
+    demo_steps: int = 0
+    demo_share: float = 0.25
+    demo_margin: float = 5.0  # about one step's reward (the paper's +5)
 
     @property
     def flags(self) -> UpdateFlags:
@@ -162,6 +169,14 @@ class AgentConfig:
             raise ValueError(
                 f"settled_learning_rate: expected > 0, got {self.settled_learning_rate}"
             )
+        if self.demo_steps < 0:
+            raise ValueError(f"demo_steps: expected an integer >= 0, got {self.demo_steps}")
+        if not 0.0 < self.demo_share < 1.0:
+            raise ValueError(f"demo_share: expected a number in (0, 1), got {self.demo_share}")
+        if self.demo_margin < 0:
+            raise ValueError(f"demo_margin: expected a number >= 0, got {self.demo_margin}")
+        if self.demo_steps > 0 and not self.flags.replay:
+            raise ValueError(f"demo_steps: {self.algo} has no replay memory to learn them from")
         if any(h < 1 for h in self.hidden_sizes):
             raise ValueError(f"hidden_sizes: expected sizes >= 1, got {self.hidden_sizes}")
         if self.value_init not in ("zero", "survival"):
@@ -212,6 +227,23 @@ TUNED: dict[str, object] = {
     # 100/100 test spawns, against 0.76-0.94 at 1.0
     "priority_factor": 0.25,
 }
+
+
+def layered_config(
+    algo: str, profile: str, layers: Sequence[tuple[str, Mapping[str, Any]]]
+) -> AgentConfig:
+    """The profile's config with each `(where, fields)` layer applied in turn (e.g. a scenario
+    file's [agent] table, then --agent flags); a bad field or value is a UserError naming the
+    layer it came from."""
+    from memphis_sumo.config import from_dict, to_dict
+
+    config = make_config(algo, profile)
+    values = to_dict(config)
+    for where, fields in layers:
+        if fields:
+            values.update(fields)
+            config = from_dict(AgentConfig, values, where=where)
+    return config
 
 
 def make_config(algo: str, profile: str = "paper", **overrides: object) -> AgentConfig:
@@ -271,8 +303,10 @@ def update(
     double_q: bool,
     loss: str = "mse",
     max_grad_norm: float = 0.0,
+    margin: float = 0.0,
 ) -> torch.Tensor:
-    """One gradient step on the TD error of `batch`; returns the loss (a 0-d tensor).
+    """One gradient step on the TD error of `batch` (plus, on its `expert` rows, the
+    large-margin loss with `margin`); returns the loss (a 0-d tensor).
 
     With the optimizer of `make_optimizer` on QNetworks (the training loop's case) this runs
     the compiled update of `fast_update.py` (~10x faster; same parameters up to float32
@@ -289,6 +323,7 @@ def update(
             double_q=double_q,
             loss=loss,
             max_grad_norm=max_grad_norm,
+            margin=margin,
         )
     value = fast_update(
         online,  # type: ignore[arg-type]
@@ -299,6 +334,7 @@ def update(
         double_q=double_q,
         loss=loss,
         max_grad_norm=max_grad_norm,
+        margin=margin,
     )
     return torch.tensor(value, dtype=torch.float32)
 
@@ -313,20 +349,34 @@ def torch_update(
     double_q: bool,
     loss: str = "mse",
     max_grad_norm: float = 0.0,
+    margin: float = 0.0,
 ) -> torch.Tensor:
     """`update` in plain torch (autograd + the optimizer's step): the reference implementation."""
     targets = td_targets(batch, online, target, gamma, double_q)
-    q_taken = online(batch.obs).gather(1, batch.actions.unsqueeze(1)).squeeze(1)
+    q = online(batch.obs)
+    q_taken = q.gather(1, batch.actions.unsqueeze(1)).squeeze(1)
     if loss == "huber":
         value = F.smooth_l1_loss(q_taken, targets)
     else:
         value = F.mse_loss(q_taken, targets)
+    if batch.expert is not None:
+        value = value + margin_loss(q, batch.actions, batch.expert, margin)
     optimizer.zero_grad(set_to_none=True)
     value.backward()
     if max_grad_norm > 0:
         nn.utils.clip_grad_norm_(online.parameters(), max_grad_norm)
     optimizer.step()
     return value.detach()
+
+
+def margin_loss(
+    q: torch.Tensor, actions: torch.Tensor, expert: torch.Tensor, margin: float
+) -> torch.Tensor:
+    """DQfD's large-margin loss, averaged over the batch: on the rows where `expert` is 1,
+    max_a [Q(s, a) + margin * (a != a_E)] - Q(s, a_E), zero once a_E leads by the margin."""
+    others = torch.full_like(q, margin).scatter_(1, actions.unsqueeze(1), 0.0)
+    q_expert = q.gather(1, actions.unsqueeze(1)).squeeze(1)
+    return ((q + others).max(dim=1).values - q_expert).mul(expert).mean()
 
 
 def _fast_path_arrays(
@@ -350,6 +400,7 @@ def _fast_path_arrays(
             batch.rewards.numpy(),
             batch.next_obs.numpy(),
             batch.terminated.numpy(),
+            (batch.expert if batch.expert is not None else torch.zeros_like(batch.rewards)).numpy(),
         )
     except (RuntimeError, TypeError):
         return None

@@ -22,6 +22,7 @@ class Batch(NamedTuple):
     next_obs: torch.Tensor  # (B, obs_size) float32
     terminated: torch.Tensor  # (B,) float32, 1.0 where the episode ended by a crash
     truncated: torch.Tensor  # (B,) float32, 1.0 where it was cut by a time limit
+    expert: torch.Tensor | None = None  # (B,) float32, 1.0 for a demonstration (None: none)
 
 
 def batch_from_arrays(

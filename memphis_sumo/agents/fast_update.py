@@ -76,13 +76,26 @@ def _bias_relu(h, bias, relu):
 
 @numba.njit(cache=True, error_model="numpy")
 def _td_loss(
-    q, q_next, q_next_online, actions, rewards, terminated, gamma, double_q, huber, delta, g_bias
+    q,
+    q_next,
+    q_next_online,
+    actions,
+    rewards,
+    terminated,
+    expert,
+    gamma,
+    double_q,
+    huber,
+    margin,
+    delta,
+    g_bias,
 ):
     """TD targets, the loss (mean over the batch) and its gradient w.r.t. the Q-values.
 
     Targets: `r + gamma * (1 - terminated) * V(s')`, `V(s') = max_a q_next(s', a)`, or with
-    `double_q` `q_next(s', argmax_a q_next_online(s', a))`. `delta` gets dLoss/dQ (nonzero only
-    at the taken actions), `g_bias` its column sums (the last layer's bias gradient).
+    `double_q` `q_next(s', argmax_a q_next_online(s', a))`. On rows with `expert` 1, plus
+    `algorithms.margin_loss`. `delta` gets dLoss/dQ, `g_bias` its column sums (the last
+    layer's bias gradient).
     """
     n_batch, n_actions = q.shape
     g32 = _F32(gamma)
@@ -116,6 +129,20 @@ def _td_loss(
             g = d * norm
         delta[b, a_taken] = g
         g_bias[a_taken] += g
+        if expert[b] > 0.0:  # max_a [q + margin (a != a_E)] - q[a_E], first maximum as torch
+            best = 0
+            best_value = q[b, 0] + (_F32(0.0) if a_taken == 0 else _F32(margin))
+            for a in range(1, n_actions):
+                v = q[b, a] + (_F32(0.0) if a == a_taken else _F32(margin))
+                if v > best_value:
+                    best, best_value = a, v
+            if best != a_taken:
+                loss += expert[b] * (best_value - q[b, a_taken])
+                g = expert[b] / _F32(n_batch)
+                delta[b, best] += g
+                g_bias[best] += g
+                delta[b, a_taken] -= g
+                g_bias[a_taken] -= g
     return loss / n_batch
 
 
@@ -325,13 +352,16 @@ def fast_update(
     rewards: np.ndarray,
     next_obs: np.ndarray,
     terminated: np.ndarray,
+    expert: np.ndarray,
     *,
     gamma: float,
     double_q: bool,
     loss: str,
     max_grad_norm: float,
+    margin: float = 0.0,
 ) -> float:
-    """`algorithms.torch_update`'s step on numpy arrays (float32, actions int64); the loss."""
+    """`algorithms.torch_update`'s step on numpy arrays (float32, actions int64); the loss.
+    `expert`: 1.0 on the rows the large-margin loss applies to (all zeros: none)."""
     if not (online.has_flat_parameters() and target.has_flat_parameters()):
         raise RuntimeError("fast_update: a QNetwork's parameters are no longer its flat vector")
     threads = _SET_BLAS_THREADS(1) if _SET_BLAS_THREADS is not None else None
@@ -356,9 +386,11 @@ def fast_update(
             actions,
             rewards,
             terminated,
+            expert,
             gamma,
             double_q,
             loss == "huber",
+            margin,
             deltas[last],
             grads[last][1],
         )

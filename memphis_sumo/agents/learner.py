@@ -20,9 +20,11 @@ from memphis_sumo.agents.algorithms import (
     select_actions,
     update,
 )
-from memphis_sumo.agents.buffer import ReplayBuffer, batch_from_arrays
+from memphis_sumo.agents.buffer import Batch, ReplayBuffer, batch_from_arrays
 from memphis_sumo.agents.networks import NumpyActor, QNetwork
 from memphis_sumo.envs.observation import ObsLayout
+
+TRANSITION = ("obs", "actions", "rewards", "next_obs", "terminated", "truncated")
 
 
 class Learner:
@@ -59,6 +61,10 @@ class Learner:
         self._actor = NumpyActor(self.q_net)  # numpy forward pass on views of q_net's weights
         self.optimizer = make_optimizer(self.q_net, config.learning_rate)
         self.buffer = ReplayBuffer(config.buffer_capacity, obs_size, seed=seed + 1)
+        # demo_steps: the scripted driver's transitions, never overwritten by the agent's own
+        self.demos = (
+            ReplayBuffer(config.demo_steps, obs_size, seed=seed + 2) if config.demo_steps else None
+        )
         self.last_loss = math.nan
         self._steps_since_update = 0  # env steps not yet paid for by an update
         self._value_init_pending = config.value_init == "survival" and self.flags.replay
@@ -75,6 +81,25 @@ class Learner:
         else:
             self.last_loss = self._update(batch_from_arrays(*transitions), double_q=False)
 
+    def add_demonstrations(self, *transitions: np.ndarray) -> None:
+        """Keep (obs, actions, rewards, next_obs, terminated, truncated) of the scripted driver
+        in the demonstration memory (`demo_steps` of them at most)."""
+        if self.demos is None:
+            raise ValueError("add_demonstrations: this agent has demo_steps = 0")
+        self.demos.add(*transitions)
+
+    def _sample(self) -> Batch:
+        """A minibatch of the replay memory; with demonstrations, `demo_share` of it theirs
+        (marked `expert`), the rest the agent's own."""
+        size = self.config.batch_size
+        if self.demos is None or len(self.demos) == 0:
+            return self.buffer.sample(size)
+        n_demo = max(1, round(size * self.config.demo_share))
+        own, demo = self.buffer.sample(size - n_demo), self.demos.sample(n_demo)
+        expert = torch.cat([torch.zeros(size - n_demo), torch.ones(n_demo)])
+        joined = {name: torch.cat([getattr(own, name), getattr(demo, name)]) for name in TRANSITION}
+        return Batch(**joined, expert=expert)
+
     def learn(self, new_steps: int) -> None:
         """`gradient_steps` replay updates per `train_frequency` env steps, once the memory
         holds `learning_starts` transitions."""
@@ -87,7 +112,7 @@ class Learner:
         while self._steps_since_update >= cfg.train_frequency:
             self._steps_since_update -= cfg.train_frequency
             for _ in range(cfg.gradient_steps):
-                batch = self.buffer.sample(cfg.batch_size)
+                batch = self._sample()
                 self.last_loss = self._update(batch, double_q=self.flags.double_q)
 
     def settle(self, best_lap_rate: float) -> None:
@@ -136,6 +161,7 @@ class Learner:
             double_q=double_q,
             loss=cfg.loss,
             max_grad_norm=cfg.max_grad_norm,
+            margin=cfg.demo_margin,
         )
         if self.policy_net is not self.q_net:
             with torch.no_grad():
@@ -156,6 +182,8 @@ class Learner:
         }
         if self.policy_net is not self.q_net:
             state["online_network"] = self.q_net.state_dict()
+        if self.demos is not None:
+            state["demos"] = self.demos.state_dict()
         return state
 
     def load_state_dict(self, q_network: dict[str, Any], training: dict[str, Any]) -> None:
@@ -165,6 +193,8 @@ class Learner:
         self.target_net.load_state_dict(training["target_network"])
         self.optimizer.load_state_dict(training["optimizer"])
         self.buffer.load_state_dict(training["buffer"])
+        if self.demos is not None and "demos" in training:
+            self.demos.load_state_dict(training["demos"])
         self.rng.bit_generator.state = training["rng_numpy"]
         torch.set_rng_state(training["rng_torch"])
         self._value_init_pending = bool(training.get("value_init_pending", False))

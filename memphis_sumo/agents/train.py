@@ -130,6 +130,12 @@ def train(
     if run.saved is not None:
         run.check_saved_fits(learner)
         learner.load_state_dict(run.saved["q_network"], run.saved["training"])
+    elif cfg.demo_steps:  # DQfD: the scripted driver's transitions before the first step
+        from memphis_sumo.envs.demonstrations import scripted_transitions
+
+        learner.add_demonstrations(
+            *scripted_transitions(run.make_env(), cfg.demo_steps, config.seed)
+        )
     run.open_log()
     policy = GreedyPolicy(learner.policy_net, cfg, run.layout)
 
@@ -224,6 +230,7 @@ class _Session:
     ) -> None:
         self.config = config
         self.out_dir = out_dir
+        self.make_env = make_env
         torch.set_num_threads(config.torch_threads)
         self.saved = load_resume_state(out_dir, config.agent) if resume else None
         if not resume:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
     from memphis_sumo.agents.algorithms import AgentConfig
@@ -24,14 +24,15 @@ def max_traffic_envs() -> int:
     return 4 * (os.cpu_count() or 1)
 
 
-def agent_config(algo: str, profile: str, items: list[str]) -> AgentConfig:
-    """The profile's AgentConfig with `--agent FIELD=VALUE` overrides, checked like a config
-    file (a UserError names the field and what it expected)."""
-    from memphis_sumo.agents.algorithms import AgentConfig, make_config
-    from memphis_sumo.config import from_dict, to_dict, toml_value
+def agent_config(algo: str, profile: str, items: list[str], scenario: Any = None) -> AgentConfig:
+    """The profile's AgentConfig, then the scenario file's [agent] table, then `--agent
+    FIELD=VALUE` overrides, checked like a config file (a UserError names the field, or the
+    file, and what it expected)."""
+    from memphis_sumo.agents.algorithms import layered_config
+    from memphis_sumo.config import toml_value
     from memphis_sumo.errors import UserError
 
-    values = to_dict(make_config(algo, profile))
+    flags = {}
     for item in items:
         field, sep, text = item.partition("=")
         field = field.strip()
@@ -39,8 +40,11 @@ def agent_config(algo: str, profile: str, items: list[str]) -> AgentConfig:
             raise UserError(f"--agent {item!r}: expected FIELD=VALUE, e.g. learning_rate=1e-4")
         if field in ("algo", "profile"):
             raise UserError(f"--agent {field}: set it with --{field}")
-        values[field] = toml_value(text)
-    return from_dict(AgentConfig, values, where="--agent")
+        flags[field] = toml_value(text)
+    table = getattr(scenario, "agent", {})
+    return layered_config(
+        algo, profile, [(f"{getattr(scenario, 'path', None)}: [agent]", table), ("--agent", flags)]
+    )
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -74,9 +78,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         action="append",
         default=[],
         metavar="FIELD=VALUE",
-        help="override one AgentConfig field of the profile, e.g. --agent learning_rate=1e-4 "
-        "--agent policy_averaging=1e-3 (repeatable; VALUE is read as TOML, else as a string; "
-        "the fields and their meaning: memphis_sumo.agents.algorithms.AgentConfig)",
+        help="override one AgentConfig field of the profile (and of the scenario file's "
+        "[agent] table), e.g. --agent learning_rate=1e-4 --agent demo_steps=0 (repeatable; "
+        "VALUE is read as TOML, else as a string; the fields and their meaning: "
+        "memphis_sumo.agents.algorithms.AgentConfig)",
     )
     p.add_argument(
         "--scenario",
@@ -150,7 +155,7 @@ def run(args: argparse.Namespace) -> int:
     from memphis_sumo.checks import check_int, check_number, check_seed
     from memphis_sumo.errors import UserError
     from memphis_sumo.outputs import check_run_dir
-    from memphis_sumo.scenario import env_factories
+    from memphis_sumo.scenario import env_factories, load_scenario
 
     if args.episodes is None:
         args.episodes = 1000 if args.max_minutes is None else 10**9
@@ -164,10 +169,9 @@ def run(args: argparse.Namespace) -> int:
     check_int(args.threads, "--threads", minimum=1, maximum=MAX_THREADS)
     check_int(args.max_episode_steps, "--max-episode-steps", minimum=1)
     check_int(args.num_envs, "--num-envs", minimum=1, maximum=MAX_NUM_ENVS)
-    if args.scenario is not None and args.num_envs > max_traffic_envs():
-        from memphis_sumo.scenario import load_scenario
-
-        if load_scenario(args.scenario).has_traffic:
+    scenario = load_scenario(args.scenario) if args.scenario is not None else None
+    if scenario is not None and args.num_envs > max_traffic_envs():
+        if scenario.has_traffic:
             raise UserError(
                 f"--num-envs {args.num_envs}: expected at most {max_traffic_envs()} for a "
                 "scenario with SUMO traffic (one SUMO process per car, 4 per CPU core)"
@@ -191,7 +195,7 @@ def run(args: argparse.Namespace) -> int:
     make_env, make_vec = env_factories(args.scenario, **overrides)
     make_eval_env, _ = env_factories(args.scenario, random_spawn=True)  # the env's own limit
     config = TrainConfig(
-        agent=agent_config(args.algo, args.profile, args.agent),
+        agent=agent_config(args.algo, args.profile, args.agent, scenario),
         seed=args.seed,
         episodes=args.episodes,
         max_minutes=args.max_minutes,

@@ -45,6 +45,7 @@ class GeneraliseConfig:
 def check_inputs(config: GeneraliseConfig) -> list[Any]:
     """Load every scenario and build every track before anything runs: a missing file, an
     unreachable circuit or a net without a loop of the asked length is one UserError."""
+    from memphis_sumo.agents.algorithms import layered_config
     from memphis_sumo.scenario.files import TrackSet, load_scenario
 
     if not config.holdout:
@@ -57,6 +58,8 @@ def check_inputs(config: GeneraliseConfig) -> list[Any]:
     for scenario in scenarios[1:]:
         if isinstance(scenario, TrackSet):
             raise UserError(f"{scenario.path}: a held-out file is one circuit, not a track set")
+    train_set = scenarios[0]  # its [agent] table is checked here, not after the first run
+    layered_config("modified-dqn", "tuned", [(f"{train_set.path}: [agent]", train_set.agent)])
     for scenario in scenarios:
         tracks = scenario.tracks if isinstance(scenario, TrackSet) else (scenario,)
         for track in tracks:

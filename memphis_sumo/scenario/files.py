@@ -39,8 +39,8 @@ from memphis_sumo.config import from_dict, load_toml
 from memphis_sumo.envs.traffic_config import TrafficConfig
 from memphis_sumo.errors import UserError
 
-TOP_LEVEL_KEYS = ("name", "description", "network", "track", "env", "traffic")
-TRACK_SET_KEYS = ("name", "description", "tracks", "env")
+TOP_LEVEL_KEYS = ("name", "description", "network", "track", "env", "traffic", "agent")
+TRACK_SET_KEYS = ("name", "description", "tracks", "env", "agent")
 SUMO_PREFIX = "sumo:"
 DEFAULT_SCENARIO = "light_traffic.toml"
 
@@ -90,6 +90,7 @@ class Scenario:
     env: Any  # TrackEnvConfig without track (the scenario sets it)
     traffic: TrafficConfig | None
     random_circuit: RandomCircuit | None = None
+    agent: dict[str, Any] = dataclasses.field(default_factory=dict)  # see _agent_table
 
     @property
     def has_traffic(self) -> bool:
@@ -154,6 +155,7 @@ class TrackSet:
     description: str
     path: Path | None
     tracks: tuple[Scenario, ...]
+    agent: dict[str, Any] = dataclasses.field(default_factory=dict)  # see _agent_table
 
     has_traffic = False
 
@@ -331,6 +333,11 @@ def _track_set(path: Path, data: dict[str, Any]) -> TrackSet:
         track_data = load_toml(track_path)
         if "tracks" in track_data:
             raise UserError(f"{where}: tracks: {track_path} is a track set itself")
+        if "agent" in track_data:
+            raise UserError(
+                f"{track_path}: [agent]: a track of the set {where} cannot set the agent "
+                "(move the table into the track set)"
+            )
         if not isinstance(track_data.get("env", {}), dict):
             raise UserError(f"{track_path}: [env]: expected a table")
         track_data["env"] = {**track_data.get("env", {}), **env_overrides}
@@ -343,7 +350,22 @@ def _track_set(path: Path, data: dict[str, Any]) -> TrackSet:
         twice = next(n for n in names if names.count(n) > 1)
         raise UserError(f"{where}: tracks: two tracks are named {twice!r}")
     description = data.get("description", "")
-    return TrackSet(str(data.get("name", path.stem)), str(description), path, tuple(tracks))
+    name = str(data.get("name", path.stem))
+    return TrackSet(name, str(description), path, tuple(tracks), _agent_table(data, where))
+
+
+def _agent_table(data: dict[str, Any], where: str) -> dict[str, Any]:
+    """The [agent] table: AgentConfig fields a model trained on this scenario uses, applied
+    over `--profile` and under `--agent` (as rl-baselines3-zoo keeps hyperparameters per env).
+    Here: a table, without algo or profile; its fields and values are checked where the
+    config is built (`commands.train.agent_config`, naming this file)."""
+    table = data.get("agent", {})
+    if not isinstance(table, dict):
+        raise UserError(f"{where}: [agent]: expected a table, got {type(table).__name__}")
+    for key in ("algo", "profile"):
+        if key in table:
+            raise UserError(f"{where}: [agent]: {key} is chosen by train --{key}, not the file")
+    return dict(table)
 
 
 def _expand_random(scenario: Scenario) -> list[Scenario]:
@@ -396,4 +418,5 @@ def _scenario(path: Path, data: dict[str, Any]) -> Scenario:
         env=env,
         traffic=traffic,
         random_circuit=random_circuit,
+        agent=_agent_table(data, where),
     )
