@@ -56,12 +56,11 @@ def test_a_share_of_every_minibatch_is_demonstrations_that_the_agent_never_overw
     assert again.demos is not None and len(again.demos) == 50
 
 
-def test_demonstrations_are_refused_without_replay_and_outside_track_envs():
-    with pytest.raises(ValueError, match="demo_steps"):
-        make_config("vanilla-nn", "paper", demo_steps=10)
+def test_demonstrations_need_replay_and_a_track_env():
+    assert Learner(make_config("vanilla-nn", "paper", demo_steps=10), 3, 3, 0).demos is None
     with pytest.raises(ValueError, match="demo_share"):
         make_config("dqn", "tuned", demo_steps=10, demo_share=1.0)
-    with pytest.raises(ValueError, match="add_demonstrations"):
+    with pytest.raises(ValueError, match="no demonstration memory"):
         Learner(make_config("dqn", "tuned"), 3, 3, 0).add_demonstrations(*_transitions(1, 3, 0))
     with pytest.raises(UserError, match="track envs only"):
         track_envs(gym.make("CartPole-v1"))

@@ -46,6 +46,7 @@ def files(tmp_path):
         ("no_loop", "found 0 of 1 distinct loops of 90000-99000 m"),
         ("set_as_holdout", "a held-out file is one circuit, not a track set"),
         ("other_controls", "[env] steering = 'paper', but the training set"),
+        ("bad_agent", "agent_set.toml: [agent]: unknown key 'demo_stepz'"),
     ],
 )
 def test_bad_input_is_one_line_and_exit_2(files, case, message):
@@ -60,6 +61,9 @@ def test_bad_input_is_one_line_and_exit_2(files, case, message):
         holdout = _write(tmp / "u.toml", GRID, 'circuit = "far"\nvia_xy = [[0, 0], [90000, 90000]]')
     elif case == "no_loop":
         holdout = _write(tmp / "n.toml", GRID, 'circuit = "random"\nlength_m = [90000, 99000]')
+    elif case == "bad_agent":
+        train = tmp / "agent_set.toml"
+        train.write_text('tracks = ["good.toml"]\n\n[agent]\ndemo_stepz = 10\n')
     elif case == "other_controls":
         holdout = tmp / "paper.toml"
         holdout.write_text(good.read_text().replace('"rate"', '"paper"'))
@@ -131,6 +135,7 @@ def test_a_tiny_run_writes_the_report(files):
     assert (out / "learning_curves.png").is_file()
     report = (out / "report.md").read_text()
     assert "### good" in report and "train --algo modified-dqn --profile tuned" in report
+    assert "[agent] table" not in report  # this training set has none
 
     # the same models on one more held-out circuit: nothing trains again
     trained = (tmp / "report-runs" / "modified-dqn-seed0" / "best.pt").stat().st_mtime_ns
@@ -156,3 +161,13 @@ def test_report_commands_name_python_not_this_interpreters_path():
     assert _shown(["memphis-sumo", "evaluate", "--model", "a b.pt"]) == (
         "memphis-sumo evaluate --model 'a b.pt'"
     )
+
+
+def test_the_report_says_what_the_training_sets_agent_table_gives_ours():
+    from memphis_sumo.report.generalise_report import _agent_table_lines
+
+    assert _agent_table_lines({}) == []
+    text = " ".join(_agent_table_lines({"demo_steps": 50000, "learning_rate": 1e-4}))
+    assert "`demo_steps = 50000`, `learning_rate = 0.0001`" in text
+    assert "DQfD" in text and "PPO learns from its own experience only" in text
+    assert "DQfD" not in " ".join(_agent_table_lines({"learning_rate": 1e-4}))

@@ -49,3 +49,17 @@ def test_comparison_table_shows_the_papers_numbers_labelled():
     assert "paper: avg reward" in table and "paper: training time" in table
     assert f"| {PAPER_RESULTS['modified-dqn'][0]:.0f} | 4 h |" in table
     assert "| 95% |" in table and "1234.5" in table
+
+
+def test_compare_runs_take_the_scenario_files_agent_table(tmp_path):
+    """compare trains each run as `train --scenario` would: the file's [agent] table applies."""
+    from memphis_sumo import paths
+    from memphis_sumo.experiments.compare import compare_specs
+
+    scenario = tmp_path / "campus.toml"
+    text = (paths.SCENARIOS_DIR / "campus_loop.toml").read_text()
+    scenario.write_text(text + "\n[agent]\ndemo_steps = 100\nlearning_rate = 2e-4\n")
+    config = CompareConfig(seeds=1, algos=("dqn", "vanilla-nn"), scenario=str(scenario))
+    dqn, vanilla = (spec.train.agent for spec in compare_specs(config, tmp_path / "out"))
+    assert dqn.demo_steps == 100 and dqn.learning_rate == 2e-4 and dqn.algo == "dqn"
+    assert vanilla.algo == "vanilla-nn" and vanilla.learning_rate == 2e-4  # no replay: no demos

@@ -325,3 +325,19 @@ def test_the_seeds_of_a_random_point_share_its_values(tmp_path):
     assert len({p["agent.learning_rate"] for p in points}) == 3
     space = spec.param_space(None)
     assert space["points"] == points and "learning_rate" not in space["agent"]
+
+
+def test_a_sweep_trial_takes_the_scenario_files_agent_table_under_its_own_values(tmp_path):
+    from memphis_sumo import paths
+    from memphis_sumo.tune.trainable import build_run
+
+    scenario = tmp_path / "campus.toml"
+    text = (paths.SCENARIOS_DIR / "campus_loop.toml").read_text()
+    scenario.write_text(text + "\n[agent]\ndemo_steps = 100\nlearning_rate = 2e-4\n")
+    trial = {
+        "algo": "dqn", "profile": "tuned", "scenario": str(scenario), "max_episode_steps": None,
+        "train": {"episodes": 1}, "seed": 0, "agent": {"learning_rate": 3e-4}, "env": {},
+        "points": [{}], "point": 0,
+    }  # fmt: skip
+    agent = build_run(trial)[0].agent
+    assert agent.demo_steps == 100 and agent.learning_rate == 3e-4 and agent.loss == "huber"

@@ -33,6 +33,8 @@ on the campus loop but slower learning on the street track set (docs/results/sta
 ever; with averaging at 1e-3 it steadies the campus curve until ~250k steps (same report).
 `settle_lap_rate` (off in both) cuts the learning rate once best.pt laps that often; the curve
 still falls away afterwards, later and more slowly (same report).
+`demo_steps` (off in both; on in scenarios/many_streets.toml's [agent] table) learns from the
+scripted driver's transitions with DQfD's large-margin loss (envs/demonstrations.py).
 """
 
 from __future__ import annotations
@@ -126,7 +128,8 @@ class AgentConfig:
     # ours: > 0: before learning, the scripted driver (envs/planner.py) drives this many steps
     # on the training tracks; they stay in a memory of their own, make up `demo_share` of every
     # minibatch, and on them a large-margin loss asks the demonstrated action's Q-value to
-    # beat every other by `demo_margin` (DQfD, Hester et al. 2018). 0: off (the paper: none)
+    # beat every other by `demo_margin` (DQfD, Hester et al. 2018; replay algorithms only, as
+    # value_init). 0: off (the paper: none)
     demo_steps: int = 0
     demo_share: float = 0.25
     demo_margin: float = 5.0  # about one step's reward (the paper's +5)
@@ -175,8 +178,6 @@ class AgentConfig:
             raise ValueError(f"demo_share: expected a number in (0, 1), got {self.demo_share}")
         if self.demo_margin < 0:
             raise ValueError(f"demo_margin: expected a number >= 0, got {self.demo_margin}")
-        if self.demo_steps > 0 and not self.flags.replay:
-            raise ValueError(f"demo_steps: {self.algo} has no replay memory to learn them from")
         if any(h < 1 for h in self.hidden_sizes):
             raise ValueError(f"hidden_sizes: expected sizes >= 1, got {self.hidden_sizes}")
         if self.value_init not in ("zero", "survival"):

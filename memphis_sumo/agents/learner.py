@@ -62,9 +62,9 @@ class Learner:
         self.optimizer = make_optimizer(self.q_net, config.learning_rate)
         self.buffer = ReplayBuffer(config.buffer_capacity, obs_size, seed=seed + 1)
         # demo_steps: the scripted driver's transitions, never overwritten by the agent's own
-        self.demos = (
-            ReplayBuffer(config.demo_steps, obs_size, seed=seed + 2) if config.demo_steps else None
-        )
+        self.demos: ReplayBuffer | None = None
+        if config.demo_steps and self.flags.replay:  # without replay there is no minibatch
+            self.demos = ReplayBuffer(config.demo_steps, obs_size, seed=seed + 2)
         self.last_loss = math.nan
         self._steps_since_update = 0  # env steps not yet paid for by an update
         self._value_init_pending = config.value_init == "survival" and self.flags.replay
@@ -85,7 +85,7 @@ class Learner:
         """Keep (obs, actions, rewards, next_obs, terminated, truncated) of the scripted driver
         in the demonstration memory (`demo_steps` of them at most)."""
         if self.demos is None:
-            raise ValueError("add_demonstrations: this agent has demo_steps = 0")
+            raise ValueError("add_demonstrations: this agent has no demonstration memory")
         self.demos.add(*transitions)
 
     def _sample(self) -> Batch:

@@ -130,7 +130,7 @@ def train(
     if run.saved is not None:
         run.check_saved_fits(learner)
         learner.load_state_dict(run.saved["q_network"], run.saved["training"])
-    elif cfg.demo_steps:  # DQfD: the scripted driver's transitions before the first step
+    elif learner.demos is not None:  # DQfD: the scripted driver's steps before the first step
         from memphis_sumo.envs.demonstrations import scripted_transitions
 
         learner.add_demonstrations(

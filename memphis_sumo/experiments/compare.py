@@ -22,14 +22,14 @@ from typing import Any
 
 import numpy as np
 
-from memphis_sumo.agents.algorithms import LEARNING_ALGOS, make_config
+from memphis_sumo.agents.algorithms import LEARNING_ALGOS, layered_config, make_config
 from memphis_sumo.agents.checkpoint import load_checkpoint, load_policy
 from memphis_sumo.agents.evaluate import evaluate_policy, summarise
 from memphis_sumo.agents.priority import PriorityPolicy
 from memphis_sumo.agents.train import TrainConfig, load_history, train
 from memphis_sumo.atomic import atomic_directory, atomic_write_bytes
 from memphis_sumo.config import to_dict
-from memphis_sumo.scenario import env_factories
+from memphis_sumo.scenario import env_factories, load_scenario
 
 log = logging.getLogger(__name__)
 
@@ -84,11 +84,13 @@ class RunSpec:
 def compare_specs(config: Any, out_dir: Path) -> list[RunSpec]:
     """The runs of `run_compare` for a CompareConfig, in its order."""
     out_dir = Path(out_dir).resolve()
+    table = load_scenario(Path(config.scenario)).agent if config.scenario is not None else {}
     specs = []
     for algo in config.algos:
         for seed in range(config.seeds):
+            layers = [(f"{config.scenario}: [agent]", table)]  # as train applies it
             train = TrainConfig(
-                agent=make_config(algo, config.profile),
+                agent=layered_config(algo, config.profile, layers),
                 seed=seed,
                 episodes=config.episodes,
                 max_minutes=config.minutes_per_run,

@@ -238,6 +238,7 @@ def run_generalise(config: GeneraliseConfig) -> Path:
     runs = config.runs or Path(config.out).with_name(Path(config.out).name + "-runs")
     results: dict[str, Any] = {
         "commands": [], "rows": [], "curves": {}, "maps": {}, "training": [],
+        "agent": dict(scenarios[0].agent),  # the training set's [agent] table (ours only)
     }  # fmt: skip
     if config.evaluate_only:
         _check_trained(config, runs)

@@ -87,6 +87,20 @@ def learning_curves(curves: dict[str, list[list[tuple[float, float]]]], path: Pa
     plt.close(fig)
 
 
+def _agent_table_lines(table: dict[str, Any]) -> list[str]:
+    """What the training set's [agent] table changes for ours (PPO ignores it)."""
+    if not table:
+        return []
+    fields = ", ".join(f"`{key} = {value!r}`" for key, value in table.items())
+    lines = [f"modified-dqn also takes the training set's [agent] table: {fields}."]
+    if table.get("demo_steps"):
+        lines.append(
+            "With `demo_steps` it learns from that many steps of the scripted driver on the "
+            "training tracks (DQfD's large-margin loss); PPO learns from its own experience only."
+        )
+    return [" ".join(lines), ""]
+
+
 def write_report(directory: Path, config: Any, results: dict[str, Any]) -> None:
     """Write report.md, results.json, maps and learning_curves.png into `directory`."""
     from memphis_sumo.report.plots import trajectory_plot
@@ -128,6 +142,7 @@ def write_report(directory: Path, config: Any, results: dict[str, Any]) -> None:
         "kernel; the env's own controls, same spawns) is the feasibility reference: a circuit "
         "it cannot lap proves nothing.",
         "",
+        *_agent_table_lines(results.get("agent", {})),
         "## Training",
         "",
         "| algorithm | seed | env steps | training episodes | laps in training |",
@@ -174,6 +189,7 @@ def write_report(directory: Path, config: Any, results: dict[str, Any]) -> None:
         "episodes": config.episodes,
         "rows": results["rows"],
         "training": results.get("training", []),
+        "agent": results.get("agent", {}),
         "commands": results["commands"],
     }
     (directory / "results.json").write_text(strict_json(data))

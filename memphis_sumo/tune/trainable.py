@@ -30,19 +30,23 @@ REPORTED = (
 
 def build_run(config: dict[str, Any]):
     """`(TrainConfig, make_env, make_vec, make_eval_env)` for one trial's resolved config."""
-    from memphis_sumo.agents.algorithms import AgentConfig, make_config
+    from memphis_sumo.agents.algorithms import layered_config
     from memphis_sumo.agents.train import TrainConfig
-    from memphis_sumo.config import from_dict, to_dict
-    from memphis_sumo.scenario import env_factories
+    from memphis_sumo.config import from_dict
+    from memphis_sumo.scenario import env_factories, load_scenario
     from memphis_sumo.tune.space import trial_values
 
     values = trial_values(config)
     agent_values = values["agent"]
     algo = agent_values.pop("algo", config["algo"])
-    base = to_dict(make_config(algo, config["profile"]))
-    agent = from_dict(AgentConfig, {**base, **agent_values}, "trial agent config")
-    env = values["env"]
     scenario = None if config["scenario"] is None else Path(config["scenario"])
+    table = load_scenario(scenario).agent if scenario is not None else {}
+    agent = layered_config(
+        algo,
+        config["profile"],
+        [(f"{scenario}: [agent]", table), ("trial agent config", agent_values)],
+    )  # the profile, the scenario file's [agent] table, then the trial's values (as train)
+    env = values["env"]
     overrides = {"random_spawn": True, **env}
     if config["max_episode_steps"] is not None:
         overrides["max_steps"] = config["max_episode_steps"]
