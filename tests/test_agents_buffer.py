@@ -70,7 +70,7 @@ def test_state_round_trip_restores_contents_and_sampling():
     assert copy.pos == buf.pos and len(copy) == len(buf)
     a, b = buf.sample(16), copy.sample(16)
     for x, y in zip(a, b, strict=True):
-        assert torch.equal(x, y)
+        assert (x is None and y is None) or torch.equal(x, y)  # expert: None, not demos
     with pytest.raises(ValueError, match="mismatch"):
         ReplayBuffer(capacity=5, obs_size=3).load_state_dict(state)
 

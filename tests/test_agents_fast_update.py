@@ -213,7 +213,9 @@ def test_fallbacks_to_torch_and_rebound_parameters():
         doubled.flat_parameters()
     opt = make_optimizer(doubled, LR)
     assert not isinstance(opt, FlatAdam)
-    double_batch = Batch(*(t.double() if t.is_floating_point() else t for t in batch))
+    double_batch = Batch(
+        *(t.double() if t is not None and t.is_floating_point() else t for t in batch)
+    )
     update(doubled, doubled_target.double(), opt, double_batch, gamma=GAMMA, double_q=False)
 
 

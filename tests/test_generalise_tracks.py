@@ -42,3 +42,14 @@ def test_the_scripted_driver_laps_every_training_track_from_20_spawns(track):
 def test_the_scripted_driver_laps_every_held_out_circuit_from_20_spawns(path):
     [result] = lap_counts(path, episodes=20)
     assert result.laps == 20, result
+
+
+@pytest.mark.parametrize("scenario", [*TRAINING.tracks, *map(load_scenario, HOLDOUT)],
+                         ids=lambda s: s.name)  # fmt: skip
+def test_every_episode_has_time_for_a_lap(scenario):
+    """A lap from any spawn is the whole circuit: the time limit must leave room for one."""
+    from memphis_sumo.envs.track_env import cached_track
+
+    config = scenario.env_config()
+    reach_m = config.max_steps * config.speed_mps * config.dt_s
+    assert reach_m >= 1.2 * cached_track(config).circuit.length_m, scenario.path

@@ -133,9 +133,11 @@ def train(
     elif learner.demos is not None:  # DQfD: the scripted driver's steps before the first step
         from memphis_sumo.envs.demonstrations import scripted_transitions
 
-        learner.add_demonstrations(
-            *scripted_transitions(run.make_env(), cfg.demo_steps, config.seed)
-        )
+        demo_env = run.make_env()
+        try:
+            learner.add_demonstrations(*scripted_transitions(demo_env, cfg.demo_steps, config.seed))
+        finally:
+            demo_env.close()
     run.open_log()
     policy = GreedyPolicy(learner.policy_net, cfg, run.layout)
 

@@ -87,7 +87,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--scenario",
         type=Path,
         default=None,
-        help="scenario TOML file naming the env (default: the empty campus loop track env)",
+        help="scenario TOML file naming the env (default: the empty campus loop track env); "
+        "its [agent] table, if any, sets AgentConfig fields over --profile",
     )
     p.add_argument(
         "--episodes",
