@@ -76,20 +76,9 @@ def _bias_relu(h, bias, relu):
 
 @numba.njit(cache=True, error_model="numpy")
 def _td_loss(
-    q,
-    q_next,
-    q_next_online,
-    actions,
-    rewards,
-    terminated,
-    expert,
-    gamma,
-    double_q,
-    huber,
-    margin,
-    delta,
-    g_bias,
-):
+    q, q_next, q_next_online, actions, rewards, terminated, expert, gamma, double_q, huber,
+    margin, delta, g_bias,
+):  # fmt: skip
     """TD targets, the loss (mean over the batch) and its gradient w.r.t. the Q-values.
 
     Targets: `r + gamma * (1 - terminated) * V(s')`, `V(s') = max_a q_next(s', a)`, or with
