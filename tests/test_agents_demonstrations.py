@@ -12,7 +12,7 @@ import torch
 
 from memphis_sumo.agents.algorithms import make_config, margin_loss
 from memphis_sumo.agents.learner import Learner
-from memphis_sumo.envs.demonstrations import scripted_transitions, track_envs
+from memphis_sumo.envs.demonstrations import scripted_transitions
 from memphis_sumo.errors import UserError
 
 CAMPUS_STREET_CAR = Path(__file__).parent.parent / "scenarios/tracks/campus_loop_street_car.toml"
@@ -63,7 +63,7 @@ def test_demonstrations_need_replay_and_a_track_env():
     with pytest.raises(ValueError, match="no demonstration memory"):
         Learner(make_config("dqn", "tuned"), 3, 3, 0).add_demonstrations(*_transitions(1, 3, 0))
     with pytest.raises(UserError, match="track envs only"):
-        track_envs(gym.make("CartPole-v1"))
+        scripted_transitions(gym.make("CartPole-v1"), 10, seed=0)
 
 
 def test_the_scripted_driver_laps_the_campus_loop_in_its_demonstrations():

@@ -129,3 +129,30 @@ def test_the_agent_table_belongs_to_the_track_set_not_its_tracks(tmp_path):
     (tmp_path / "campus_loop.toml").write_text(campus)
     path.write_text('tracks = ["campus_loop.toml"]\n\n[agent]\ndemo_steps = 100\n')
     assert load_scenario(path).agent == {"demo_steps": 100}
+
+
+def test_a_time_limit_shorter_than_a_lap_is_named(tmp_path, track_set, capsys, caplog):
+    """No episode can lap where the limit is shorter than the circuit: say so, per track."""
+    from memphis_sumo.envs.multi_track import laps_out_of_reach
+
+    env = MultiTrackEnv(track_set.env_configs(), ["campus", "district"], max_steps=2500)
+    # 2500 steps of 1.6 m = 4 km: the 2.9 km campus loop fits, the 5.0 km district loop not
+    [line] = laps_out_of_reach(env)
+    assert line.startswith("track 'district': an episode ends after 2500 steps (4000 m)")
+    assert laps_out_of_reach(make_env(TRACK_SET)) == []  # the shipped limits leave room
+
+    from memphis_sumo.agents.train import TrainConfig, train
+    from memphis_sumo.cli import main
+
+    model = tmp_path / "run" / "best.pt"
+    config = TrainConfig(max_env_steps=20, eval_every_steps=100, eval_episodes=1,
+                         confirm_episodes=0)  # fmt: skip
+    train(config, tmp_path / "run", lambda: make_env(TRACK_SET), progress_bar=False)
+    assert model.is_file() and "evaluation: track" not in caplog.text
+    short = lambda: make_env(TRACK_SET, max_steps=100)  # noqa: E731
+    train(config, tmp_path / "short", short, progress_bar=False)
+    assert "evaluation: track 'campus_loop': an episode ends after 100 steps" in caplog.text
+    code = main(["evaluate", "--model", str(model), "--scenario", str(TRACK_SET),
+                 "--episodes", "1", "--max-episode-steps", "1000"])  # fmt: skip
+    err = capsys.readouterr().err
+    assert code == 0 and "memphis-sumo evaluate: warning: track 'campus_loop'" in err

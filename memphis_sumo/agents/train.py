@@ -49,6 +49,7 @@ from memphis_sumo.agents.run_state import (
 )
 from memphis_sumo.agents.selection import BestModelKeeper
 from memphis_sumo.config import to_dict
+from memphis_sumo.envs.multi_track import laps_out_of_reach
 from memphis_sumo.envs.observation import layout_of
 from memphis_sumo.errors import UserError
 from memphis_sumo.scenario.factories import EnvFactory, VecFactory
@@ -244,6 +245,8 @@ class _Session:
         if str(getattr(mode, "value", mode)) != gym.vector.AutoresetMode.NEXT_STEP.value:
             raise UserError(f"vector env autoreset mode {mode!r}: expected next-step autoreset")
         self.eval_env = (make_eval_env or make_env)()
+        for line in laps_out_of_reach(self.eval_env):  # best.pt would be picked on 0 laps there
+            log.warning("evaluation: %s", line)
         self.obs_size = int(np.prod(self.envs.single_observation_space.shape))
         self.layout = layout_of(self.envs, self.obs_size)
         self.n_actions = int(self.envs.single_action_space.n)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
 DEFAULT_SEED = 20_000  # distinct from the seeds training uses to pick best.pt (10_000 + k,
@@ -59,6 +60,7 @@ def run(args: argparse.Namespace) -> int:
     from memphis_sumo.agents.evaluate import evaluate_policy, summarise
     from memphis_sumo.atomic import atomic_write_json
     from memphis_sumo.checks import check_int, check_seed
+    from memphis_sumo.envs.multi_track import laps_out_of_reach
     from memphis_sumo.errors import UserError
     from memphis_sumo.outputs import check_output_file
     from memphis_sumo.report.table import evaluation_table
@@ -75,6 +77,8 @@ def run(args: argparse.Namespace) -> int:
     policy = load_policy(args.model)  # a missing or broken file fails before any env is built
     make_env, _ = env_factories(args.scenario, **overrides)
     env = make_env()
+    for line in laps_out_of_reach(env):
+        print(f"memphis-sumo evaluate: warning: {line}", file=sys.stderr)
     obs_size = int(env.observation_space.shape[0])
     if policy.obs_size != obs_size:
         env.close()

@@ -15,29 +15,19 @@ import numpy as np
 from memphis_sumo.errors import UserError
 
 
-def track_envs(env: Any) -> list[Any]:
-    """The single-track envs inside `env`: a MultiTrackEnv's tracks, or the track env itself."""
-    from memphis_sumo.envs.multi_track import MultiTrackEnv
-    from memphis_sumo.envs.track_env import MemphisTrackEnv
-
-    base = env.unwrapped
-    if isinstance(base, MultiTrackEnv):
-        return list(base.envs)
-    if isinstance(base, MemphisTrackEnv):
-        return [base]
-    raise UserError(
-        f"demo_steps: the scripted driver drives track envs only, not {type(base).__name__} "
-        "(set --agent demo_steps=0 for this scenario)"
-    )
-
-
 def scripted_transitions(env: Any, steps: int, seed: int) -> tuple[np.ndarray, ...]:
     """(obs, actions, rewards, next_obs, terminated, truncated) of `steps` transitions of the
     scripted driver, split evenly over the tracks of `env`; episode k of a track is seeded
     `seed + k`. `terminated` is a crash; a lap that ends the episode counts as truncated."""
+    from memphis_sumo.envs.multi_track import track_envs
     from memphis_sumo.envs.planner import Planner
 
     envs = track_envs(env)
+    if not envs:
+        raise UserError(
+            f"demo_steps: the scripted driver drives track envs only, not "
+            f"{type(env.unwrapped).__name__} (set --agent demo_steps=0 for this scenario)"
+        )
     parts: list[tuple[np.ndarray, ...]] = []
     for k, track_env in enumerate(envs):
         share = steps // len(envs) + (1 if k < steps % len(envs) else 0)

@@ -166,3 +166,33 @@ class MultiTrackVectorEnv(VectorEnv):
     def close_extras(self, **kwargs: Any) -> None:
         for env in self.envs:
             env.close()
+
+
+def track_envs(env: Any) -> list[MemphisTrackEnv]:
+    """The single-track envs inside `env`: a MultiTrackEnv's tracks, the track env itself, or
+    none (e.g. a traffic env)."""
+    base = env.unwrapped
+    if isinstance(base, MultiTrackEnv):
+        return list(base.envs)
+    return [base] if isinstance(base, MemphisTrackEnv) else []
+
+
+def laps_out_of_reach(env: Any) -> list[str]:
+    """A line for each track of `env` whose episode limit is shorter than one lap: there a
+    random-spawn episode can never complete a lap, so every lap rate on it reads 0."""
+    base = env.unwrapped
+    names = base.names if isinstance(base, MultiTrackEnv) else None
+    lines = []
+    for k, track_env in enumerate(track_envs(env)):
+        if track_env.track.circuit is None:  # network mode: no lap to complete
+            continue
+        c = track_env.config
+        reach_m, lap_m = c.max_steps * c.speed_mps * c.dt_s, track_env.track.circuit.length_m
+        if reach_m < lap_m:
+            name = names[k] if names is not None else c.track.circuit
+            lines.append(
+                f"track {name!r}: an episode ends after {c.max_steps} steps ({reach_m:.0f} m), "
+                f"less than one lap ({lap_m:.0f} m), so no episode can complete a lap (raise "
+                "[env] max_steps)"
+            )
+    return lines
