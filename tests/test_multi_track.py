@@ -140,6 +140,8 @@ def test_a_time_limit_shorter_than_a_lap_is_named(tmp_path, track_set, capsys, c
     [line] = laps_out_of_reach(env)
     assert line.startswith("track 'district': an episode ends after 2500 steps (4000 m)")
     assert laps_out_of_reach(make_env(TRACK_SET)) == []  # the shipped limits leave room
+    [single] = laps_out_of_reach(env.envs[1])  # one track env: named by its circuit
+    assert single.startswith("track 'university_district_loop': an episode ends after 2500")
 
     from memphis_sumo.agents.train import TrainConfig, train
     from memphis_sumo.cli import main

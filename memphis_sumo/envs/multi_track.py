@@ -189,7 +189,7 @@ def laps_out_of_reach(env: Any) -> list[str]:
         c = track_env.config
         reach_m, lap_m = c.max_steps * c.speed_mps * c.dt_s, track_env.track.circuit.length_m
         if reach_m < lap_m:
-            name = names[k] if names is not None else c.track.circuit
+            name = names[k] if names is not None else track_env.track.circuit.name
             lines.append(
                 f"track {name!r}: an episode ends after {c.max_steps} steps ({reach_m:.0f} m), "
                 f"less than one lap ({lap_m:.0f} m), so no episode can complete a lap (raise "
