@@ -85,10 +85,10 @@ def compare_specs(config: Any, out_dir: Path) -> list[RunSpec]:
     """The runs of `run_compare` for a CompareConfig, in its order."""
     out_dir = Path(out_dir).resolve()
     table = load_scenario(Path(config.scenario)).agent if config.scenario is not None else {}
+    layers = [(f"{config.scenario}: [agent]", table)]  # the scenario's [agent], as train applies it
     specs = []
     for algo in config.algos:
         for seed in range(config.seeds):
-            layers = [(f"{config.scenario}: [agent]", table)]  # as train applies it
             train = TrainConfig(
                 agent=layered_config(algo, config.profile, layers),
                 seed=seed,
