@@ -6,11 +6,15 @@ processes, one SUMO each (`scenario.make_traffic_vector_env`). This times that v
 N = 1 and N = 2 side by side: both are built (and their warm-up states cached) first, then
 timed in alternating rounds of `--seconds` each, with the actions a policy in training takes
 (uniformly random by default: epsilon = 1; `--policy priority`: the priority rule's steering).
-A step counts the transitions it returns, not the reset steps of next-step autoreset. The
+A step counts the transitions it returns, not the reset steps of next-step autoreset. Both
+worker counts are also timed with workers that block at once for their next command
+(`spin_s=0`) instead of polling for it first (`traffic_vector.WORKER_SPIN_S`). The
 in-process env (a SyncVectorEnv of one: what `--num-envs 1` trains on) is timed in the same
 rounds as a reference, and so are two in-process envs in two processes that never talk to each
 other: their summed rate over one in-process env is what the machine's cores give two SUMOs at
-all, the ceiling of any worker scheme (a VM's vCPUs may share a physical core or its caches).
+all, the ceiling of any worker scheme (a VM's vCPUs may share a physical core or its caches),
+and the in-process env once more while a bare Python loop keeps the other core busy (what a
+busy sibling vCPU alone costs a SUMO step).
 Medians over rounds; the load average is printed (the machine may be shared).
 
 `--learner` puts a DQN learner (tuned profile) between the steps, as training does:
@@ -104,6 +108,20 @@ class IndependentPair:
             proc.join()
 
 
+def beside_busy_loop(timed):
+    """`timed()` while another process spins in a bare Python loop (on the other core)."""
+    import subprocess
+    import sys
+
+    spinner = subprocess.Popen([sys.executable, "-c", "while True: pass"])
+    try:
+        time.sleep(0.2)
+        return timed()
+    finally:
+        spinner.kill()
+        spinner.wait()
+
+
 def time_learning(vec, seconds: float, learner, overlap: bool = False) -> float:
     """Transitions/s with `learner` acting, storing and learning every step (epsilon 1, as
     early in training); `overlap`: it learns while the workers step."""
@@ -156,6 +174,13 @@ def main() -> None:
         "in-process": gym.vector.SyncVectorEnv([lambda: make_env(scenario, random_spawn=True)]),
         "1 worker": make_traffic_vector_env(scenario, 1, seed=0, random_spawn=True),
         "2 workers": make_traffic_vector_env(scenario, 2, seed=0, random_spawn=True),
+        # workers that block at once for their next command, as before they polled first
+        "1 worker, blocking": make_traffic_vector_env(
+            scenario, 1, seed=0, spin_s=0.0, random_spawn=True
+        ),
+        "2 workers, blocking": make_traffic_vector_env(
+            scenario, 2, seed=0, spin_s=0.0, random_spawn=True
+        ),
     }
     timers = {k: (lambda vec, rng: time_vector(vec, args.seconds, rng, policy)) for k in vecs}
     if args.learner:
@@ -174,6 +199,12 @@ def main() -> None:
         timers["2 workers, overlapped"] = lambda vec, rng: time_learning(
             vec, args.seconds, learner, overlap=True
         )
+    # the in-process env again with the other core kept busy by a bare Python loop: how much a
+    # busy sibling vCPU alone slows a SUMO step (any two-process scheme has one)
+    vecs["in-process, other core busy"] = vecs["in-process"]
+    timers["in-process, other core busy"] = lambda vec, rng: beside_busy_loop(
+        lambda: timers["in-process"](vec, rng)
+    )
     # the ceiling: two envs that never talk, side by side (their steps, no learner)
     vecs["2 independent"] = IndependentPair(args.scenario, policy_args)
     timers["2 independent"] = lambda pair, rng: pair.rate(args.seconds, int(rng.integers(2**31)))
@@ -198,7 +229,13 @@ def main() -> None:
     for k, v in med.items():
         print(f"{k:>13} env steps/s : {v:.0f}  (median of {args.rounds})")
     print(f"2 workers / 1 worker    : {med['2 workers'] / med['1 worker']:.2f}x")
+    print(f"  (blocking workers     : "
+          f"{med['2 workers, blocking'] / med['1 worker, blocking']:.2f}x)")  # fmt: skip
+    print(f"2 workers / 2 blocking  : {med['2 workers'] / med['2 workers, blocking']:.2f}x "
+          "(polling for the next command against blocking at once)")  # fmt: skip
     print(f"2 workers / in-process  : {med['2 workers'] / med['in-process']:.2f}x")
+    busy = med["in-process, other core busy"] / med["in-process"]
+    print(f"in-process, other core busy / in-process: {busy:.2f}x (a busy sibling vCPU alone)")
     ceiling = med["2 independent"] / med["in-process"]
     print(f"2 independent / in-process: {ceiling:.2f}x (what 2 SUMOs get from these cores)")
     if args.learner:

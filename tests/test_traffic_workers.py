@@ -131,3 +131,24 @@ def test_a_worker_steps_exactly_as_the_env_in_process():
     finally:
         worker.close()
         local.close()
+
+
+@pytest.mark.parametrize("delay_s", [0.0, 0.05])
+def test_a_worker_gets_its_command_whether_it_comes_while_polling_or_after(delay_s):
+    """`_receive` polls for 10 ms, then blocks: a message sent at once and one sent after the
+    polling gave up both arrive, whole and in order."""
+    import multiprocessing as mp
+    import threading
+
+    from memphis_sumo.envs.traffic_vector import _receive
+
+    parent, child = mp.Pipe()
+    sender = threading.Timer(delay_s, lambda: (parent.send(("step", 1)), parent.send(("step", 2))))
+    sender.start()
+    try:
+        assert _receive(child, 0.01) == ("step", 1)
+        assert _receive(child, 0.0) == ("step", 2)
+    finally:
+        sender.join()
+        parent.close()
+        child.close()

@@ -13,12 +13,20 @@ Per step, one message each way per worker: a worker whose episode ends resets it
 unasked, and queues the reset's answer behind the step's, so the next-step autoreset costs no
 round trip and the reset runs while the parent batches, acts and learns (`step_async` /
 `step_wait` let it learn while the workers step, too).
+
+A worker waits for its next command by polling for up to `spin_s` (yielding its core to any
+other runnable process between polls) before it blocks, and the parent polls for the answers
+where a core is left for it: on this VM a process that slept runs its next SUMO step much
+slower. Polling stepped 1.3-1.6x as many env steps/s as blocking at once for one worker and
+1.1-1.3x for two (`scripts/bench_traffic_train.py`, random actions, 2 vCPUs).
 """
 
 from __future__ import annotations
 
 import logging
 import multiprocessing as mp
+import os
+import time
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -30,20 +38,31 @@ log = logging.getLogger(__name__)
 
 _DEAD = (EOFError, BrokenPipeError, ConnectionResetError, OSError)
 _CLOSE_TIMEOUT_S = 10.0
+WORKER_SPIN_S = 0.002  # longer than the parent's work between two steps (acting, learning)
 
 
 class WorkerError(RuntimeError):
     """An exception raised inside a worker's env (its type and message)."""
 
 
-def _worker(remote: Any, env_fn: Callable[[], gym.Env]) -> None:
+def _receive(remote: Any, spin_s: float) -> Any:
+    """`remote.recv()`, once a message is there or `spin_s` has passed polling for one (with
+    `sched_yield` between polls, so a polling worker never holds a core the parent needs)."""
+    if spin_s > 0.0:
+        deadline = time.perf_counter() + spin_s
+        while not remote.poll() and time.perf_counter() < deadline:
+            os.sched_yield()
+    return remote.recv()
+
+
+def _worker(remote: Any, env_fn: Callable[[], gym.Env], spin_s: float) -> None:
     """The worker's loop: build the env, then answer (command, data) messages; a step that ends
     the episode is followed by the reset's answer, unasked (next-step autoreset)."""
     env = None
     try:
         env = env_fn()
         while True:
-            cmd, data = remote.recv()
+            cmd, data = _receive(remote, spin_s)
             try:
                 if cmd == "step":
                     result = env.step(data)
@@ -70,13 +89,23 @@ def _worker(remote: Any, env_fn: Callable[[], gym.Env]) -> None:
 class RestartingVectorEnv(gym.vector.VectorEnv):
     """`len(env_fns)` envs, each in its own 'spawn' worker process; a dead worker is restarted
     (`restarts` counts them) and its episode ends. Next-step autoreset, infos batched as
-    gymnasium's vector envs do (`key` and `_key` arrays)."""
+    gymnasium's vector envs do (`key` and `_key` arrays). `spin_s`: how long a worker polls
+    for its next command before it blocks (0: it blocks at once)."""
 
     metadata = {"autoreset_mode": gym.vector.AutoresetMode.NEXT_STEP}
 
-    def __init__(self, env_fns: Sequence[Callable[[], gym.Env]], context: str = "spawn") -> None:
+    def __init__(
+        self,
+        env_fns: Sequence[Callable[[], gym.Env]],
+        context: str = "spawn",
+        spin_s: float = WORKER_SPIN_S,
+    ) -> None:
         self.env_fns = list(env_fns)
+        self.spin_s = float(spin_s)
         self.num_envs = len(self.env_fns)
+        # the parent polls for answers too where a core is left for it (1 worker on 2 cores);
+        # beside as many polling workers as cores it would take theirs
+        self._parent_spin_s = self.spin_s if self.num_envs < (os.cpu_count() or 1) else 0.0
         self._ctx = mp.get_context(context)
         self._procs: list[Any] = [None] * self.num_envs
         self._remotes: list[Any] = [None] * self.num_envs
@@ -103,7 +132,9 @@ class RestartingVectorEnv(gym.vector.VectorEnv):
 
     def _start(self, i: int) -> None:
         parent, child = self._ctx.Pipe()
-        proc = self._ctx.Process(target=_worker, args=(child, self.env_fns[i]), daemon=True)
+        proc = self._ctx.Process(
+            target=_worker, args=(child, self.env_fns[i], self.spin_s), daemon=True
+        )
         proc.start()
         child.close()
         self._procs[i], self._remotes[i] = proc, parent
@@ -134,7 +165,7 @@ class RestartingVectorEnv(gym.vector.VectorEnv):
 
     def _recv(self, i: int) -> tuple[bool, Any]:
         try:
-            status, payload = self._remotes[i].recv()
+            status, payload = _receive(self._remotes[i], self._parent_spin_s)
         except _DEAD:
             return False, None
         if status == "error":

@@ -115,12 +115,14 @@ def make_traffic_vector_env(
     *,
     seed: int = 0,
     context: str = "spawn",
+    spin_s: float | None = None,
     **overrides: Any,
 ) -> gym.vector.VectorEnv:
     """`num_envs` traffic envs in worker processes (libsumo holds one simulation per process),
     so training scales with cores; env i seeds SUMO with `seed + i`. Workers start by 'spawn',
     so no SUMO state is ever inherited by fork; a killed worker is restarted and its episode
-    ended (`envs.traffic_vector.RestartingVectorEnv`); gymnasium's next-step autoreset."""
+    ended (`envs.traffic_vector.RestartingVectorEnv`, which also says what `spin_s`, how long a
+    worker polls for its next command, is for); gymnasium's next-step autoreset."""
     from memphis_sumo.envs.traffic_vector import RestartingVectorEnv
 
     if num_envs < 1:
@@ -131,7 +133,9 @@ def make_traffic_vector_env(
         functools.partial(_make_worker_env, scenario, i, seed, dict(overrides))
         for i in range(num_envs)
     ]
-    return RestartingVectorEnv(fns, context=context)
+    if spin_s is None:
+        return RestartingVectorEnv(fns, context=context)
+    return RestartingVectorEnv(fns, context=context, spin_s=spin_s)
 
 
 def env_factories(
