@@ -92,6 +92,18 @@ def test_centreline_inside_mask_with_car_margin(uofm, name, res):
     assert not mask[:, 0].any() and not mask[:, -1].any()
 
 
+def test_point_at_is_pose_at_bit_for_bit(campus):
+    """The scalar path (the lane follower's, every step) gives pose_at's numbers exactly:
+    vertices, segment interiors, the closing point, negative and wrapped arc lengths."""
+    rng = np.random.default_rng(3)
+    s = np.concatenate([
+        campus.s_m, campus.s_m + 1e-9, rng.uniform(-2 * campus.length_m, 3 * campus.length_m, 500),
+    ])  # fmt: skip
+    expected = campus.pose_at(s)[:, :2]
+    got = np.array([campus.point_at(float(v)) for v in s])
+    assert np.array_equal(got, expected)
+
+
 def test_edge_list_is_completed(uofm, campus):
     sparse = [campus.edges[0], campus.edges[2]]
     c = build_circuit(uofm, "from_edges", edges=sparse)

@@ -98,7 +98,7 @@ class PurePursuit:
     def wanted_yaw_rate(self, x_m: float, y_m: float, heading_rad: float) -> float:
         """Pure pursuit's yaw rate [rad/s] toward the aim point (positive = left)."""
         s, self._hint = progress_kernel(self._cx, self._cy, self._s, x_m, y_m, self._hint, 16)
-        tx, ty, _ = self.path.pose_at(s + self.lookahead_m)
+        tx, ty = self.path.point_at(s + self.lookahead_m)
         alpha = math.atan2(ty - y_m, tx - x_m) - heading_rad
         alpha = math.atan2(math.sin(alpha), math.cos(alpha))
         dist = max(math.hypot(tx - x_m, ty - y_m), 1e-6)

@@ -17,7 +17,9 @@ space on each side, enough for a 1.8 m wide car.
 
 from __future__ import annotations
 
+import bisect
 import collections
+import functools
 import hashlib
 import heapq
 import itertools
@@ -114,6 +116,23 @@ class Circuit:
         xy = self.centreline_m[i] + t[..., None] * d
         heading = np.arctan2(d[..., 1], d[..., 0])
         return np.concatenate([xy, heading[..., None]], axis=-1)
+
+    def point_at(self, s_m: float) -> tuple[float, float]:
+        """The centreline point (x_m, y_m) at one arc length s (wrapped): `pose_at`'s arithmetic
+        in Python floats, bit for bit, without numpy's ~10 us of per-call overhead (a lane
+        follower asks for one point every step)."""
+        s_list, xy, d, seg = self._segments
+        s = s_m % self.length_m
+        i = min(max(bisect.bisect_right(s_list, s) - 1, 0), len(s_list) - 2)
+        t = (s - s_list[i]) / max(seg[i], 1e-300)
+        return xy[i][0] + t * d[i][0], xy[i][1] + t * d[i][1]
+
+    @functools.cached_property
+    def _segments(self) -> tuple[list[float], list[list[float]], list[list[float]], list[float]]:
+        """s_m, the centreline, its segment vectors and lengths as Python lists (`point_at`)."""
+        d = self.centreline_m[1:] - self.centreline_m[:-1]
+        seg = np.hypot(d[:, 0], d[:, 1])
+        return self.s_m.tolist(), self.centreline_m.tolist(), d.tolist(), seg.tolist()
 
     def spawn_poses(self, n: int, rng: np.random.Generator | None, random: bool) -> np.ndarray:
         """n poses (n, 3) on the centreline, heading along it; fixed start = s 0, else uniform s."""
