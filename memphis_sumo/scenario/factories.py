@@ -121,9 +121,9 @@ def make_traffic_vector_env(
     """`num_envs` traffic envs in worker processes (libsumo holds one simulation per process),
     so training scales with cores; env i seeds SUMO with `seed + i`. Workers start by 'spawn',
     so no SUMO state is ever inherited by fork; a killed worker is restarted and its episode
-    ended (`envs.traffic_vector.RestartingVectorEnv`, which also says what `spin_s`, how long a
-    worker polls for its next command, is for); gymnasium's next-step autoreset."""
-    from memphis_sumo.envs.traffic_vector import RestartingVectorEnv
+    ended (`envs.traffic_vector.RestartingVectorEnv`); gymnasium's next-step autoreset. `spin_s`:
+    how long a worker polls for its next command before it blocks (default WORKER_SPIN_S)."""
+    from memphis_sumo.envs.traffic_vector import WORKER_SPIN_S, RestartingVectorEnv
 
     if num_envs < 1:
         raise UserError(f"num_envs: expected >= 1, got {num_envs}")
@@ -133,8 +133,7 @@ def make_traffic_vector_env(
         functools.partial(_make_worker_env, scenario, i, seed, dict(overrides))
         for i in range(num_envs)
     ]
-    if spin_s is None:
-        return RestartingVectorEnv(fns, context=context)
+    spin_s = WORKER_SPIN_S if spin_s is None else spin_s
     return RestartingVectorEnv(fns, context=context, spin_s=spin_s)
 
 
