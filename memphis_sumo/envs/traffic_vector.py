@@ -47,7 +47,8 @@ class WorkerError(RuntimeError):
 
 def _receive(remote: Any, spin_s: float) -> Any:
     """`remote.recv()`, once a message is there or `spin_s` has passed polling for one (with
-    `sched_yield` between polls, so a polling worker never holds a core the parent needs)."""
+    `sched_yield` between polls, so a runnable parent gets the core; a polling process still
+    keeps a sibling vCPU busy, which costs a SUMO step beside it some speed)."""
     if spin_s > 0.0:
         deadline = time.perf_counter() + spin_s
         while not remote.poll() and time.perf_counter() < deadline:
