@@ -8,7 +8,8 @@ trains `memphis-sumo train --algo ALGO --profile tuned --max-minutes M --seed S`
 (`--jobs` at a time, one thread each), reads each run's evaluations.csv (one row per periodic
 evaluation: every --eval-every env steps, 20 greedy episodes on spawns 10000+) and writes
 report.md, results.json and eval_lap_rate.png to --out. `--analyse` skips the training and
-reads runs already in --runs.
+reads runs already in --runs; `--until-step N` counts only the evaluations up to N env steps, so
+that runs whose minutes held different step counts (this machine's speed varies) compare.
 """
 
 from __future__ import annotations
@@ -65,12 +66,14 @@ def stability(evals: list[dict[str, float]]) -> dict[str, float | int | None]:
     }
 
 
-def read_evaluations(run: Path) -> list[dict[str, float]]:
+def read_evaluations(run: Path, until_step: int | None = None) -> list[dict[str, float]]:
+    """The run's evaluations in order (those up to env step `until_step`, if given)."""
     path = run / "evaluations.csv"
     if not path.is_file():
         sys.exit(f"learning_stability: {path}: not found (train the run first, or drop --analyse)")
     with path.open(newline="") as fh:
-        return [{k: float(v) for k, v in row.items()} for row in csv.DictReader(fh)]
+        evals = [{k: float(v) for k, v in row.items()} for row in csv.DictReader(fh)]
+    return [e for e in evals if until_step is None or e["global_step"] <= until_step]
 
 
 def _fmt(value, pattern: str) -> str:
@@ -90,7 +93,8 @@ def write_report(out: Path, args: argparse.Namespace, per_seed: dict[int, dict],
         f"{args.algo}, {', '.join(['tuned profile', *args.agent])}, "
         f"{args.scenario or 'the campus loop (MemphisTrack-v0)'}, "
         f"{args.max_minutes:g} min per seed, seeds {', '.join(map(str, per_seed))}; an "
-        "evaluation is 20 greedy random-spawn episodes (seeds 10000+) every 5000 env steps.",
+        "evaluation is 20 greedy random-spawn episodes (seeds 10000+) every 5000 env steps"
+        + ("." if args.until_step is None else f"; only those up to {args.until_step:,} steps."),
         "",
         "| seed | evaluations | first >= 0.9 at (env steps) | (s) | later evaluations >= 0.9 |"
         " their mean lap rate | best | last |",
@@ -133,12 +137,15 @@ def main() -> None:
     p.add_argument("--runs", type=Path, default=Path("runs/stability"))
     p.add_argument("--out", type=Path, default=Path("docs/results/stability"))
     p.add_argument("--analyse", action="store_true", help="only read the runs in --runs")
+    p.add_argument("--until-step", type=int, default=None, metavar="N",
+                   help="count only evaluations up to env step N: the machine's speed varies, "
+                   "so runs of the same minutes can differ in steps (default: all)")  # fmt: skip
     args = p.parse_args()
     seeds = list(range(args.seeds))
     runs = {s: args.runs / f"seed-{s}" for s in seeds}
     if not args.analyse:
         run_all([train_command(args, s, runs[s]) for s in seeds], max(1, args.jobs))
-    curves = {s: read_evaluations(runs[s]) for s in seeds}
+    curves = {s: read_evaluations(runs[s], args.until_step) for s in seeds}
     per_seed = {s: stability(curves[s]) for s in seeds}
     write_report(args.out, args, per_seed, curves)
     print((args.out / "report.md").read_text())

@@ -8,11 +8,15 @@ from pathlib import Path
 SCRIPT = Path(__file__).resolve().parents[1] / "scripts" / "learning_stability.py"
 
 
-def _stability():
+def _script():
     spec = importlib.util.spec_from_file_location("learning_stability", SCRIPT)
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
-    return module.stability
+    return module
+
+
+def _stability():
+    return _script().stability
 
 
 def _evals(rates):
@@ -36,3 +40,17 @@ def test_a_run_that_never_reaches_the_goal_has_no_later_figures():
     assert s["first_at_goal_step"] is None
     assert s["later_evaluations"] == 0 and s["later_at_goal_fraction"] is None
     assert s["later_mean"] is None
+
+
+def test_until_step_drops_the_evaluations_after_it(tmp_path):
+    rows = ["global_step,elapsed_s,lap_completion_rate"]
+    rows += [
+        f"{e['global_step']},{e['elapsed_s']},{e['lap_completion_rate']}"
+        for e in _evals([0.9, 1.0, 0.0, 0.0])
+    ]
+    (tmp_path / "evaluations.csv").write_text("\n".join(rows) + "\n")
+    read = _script().read_evaluations
+    assert len(read(tmp_path)) == 4
+    capped = read(tmp_path, until_step=10000)
+    assert [e["global_step"] for e in capped] == [5000.0, 10000.0]
+    assert _stability()(capped)["later_at_goal_fraction"] == 1.0
