@@ -79,6 +79,17 @@ def test_td_target_of_each_algorithm(algo):
     assert crashed.item() == pytest.approx(1.0)
 
 
+def test_advantage_learning_lowers_a_target_by_its_gap_to_the_best_action():
+    target = TableNet([[7, 3, 6], [1, 5, 3]])  # in s, action 0 is best, action 1 is 4 behind
+    batch = _batch(0.0, 0.0)
+    plain = 1 + GAMMA * 5
+    for action, gap in ((0, 0.0), (1, 4.0), (2, 1.0)):
+        taken = batch._replace(actions=torch.tensor([action]))
+        got = td_targets(taken, ONLINE, target, GAMMA, False, advantage=0.5)
+        assert got.item() == pytest.approx(plain - 0.5 * gap)
+    assert td_targets(batch, ONLINE, target, GAMMA, False).item() == pytest.approx(plain)
+
+
 def test_update_reports_mse_and_reduces_it():
     torch.manual_seed(0)
     net, target = QNetwork(), QNetwork()
@@ -161,3 +172,9 @@ def test_log_input_transform_spreads_near_readings():
     with pytest.raises(ValueError, match="input_transform"):
         QNetwork(input_transform="sqrt")
     assert layer_parameter_counts(net) == [512, 4160, 195]  # no extra parameters
+
+
+@pytest.mark.parametrize("value", [-0.1, 1.0])
+def test_advantage_learning_outside_0_1_is_refused(value):
+    with pytest.raises(ValueError, match="advantage_learning"):
+        make_config("dqn", "tuned", advantage_learning=value)

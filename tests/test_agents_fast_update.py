@@ -280,3 +280,31 @@ def test_fast_update_matches_torch_with_the_margin_loss_on_expert_rows(loss):
     (fast_flat, fast_losses), (ref_flat, ref_losses) = results
     torch.testing.assert_close(fast_flat, ref_flat, rtol=0, atol=1e-5)
     np.testing.assert_allclose(fast_losses, ref_losses, rtol=1e-5)
+
+
+@pytest.mark.parametrize("double_q", [False, True])
+def test_fast_update_matches_torch_with_advantage_learning(double_q):
+    """Advantage learning's target term (algorithms.td_targets) with the margin loss on some
+    rows: the compiled update moves the parameters as torch's autograd does, and not as it
+    does without the term."""
+    results = []
+    for fast, advantage in ((True, 0.9), (False, 0.9), (True, 0.0)):
+        online, target = _nets("log")
+        opt = make_optimizer(online, LR, fast=fast)
+        gen = torch.Generator().manual_seed(7)
+        losses = []
+        for i in range(30):
+            batch = _batch(gen)._replace(expert=(torch.rand(128, generator=gen) < 0.25).float())
+            step = update if fast else torch_update
+            value = step(
+                online, target, opt, batch, gamma=GAMMA, double_q=double_q, loss="huber",
+                max_grad_norm=10.0, margin=0.5, advantage=advantage,
+            )  # fmt: skip
+            losses.append(value.item())
+            if i % 10 == 9:
+                target.load_state_dict(online.state_dict())
+        results.append((online.flat.clone(), losses))
+    (fast_flat, fast_losses), (ref_flat, ref_losses), (plain_flat, _) = results
+    torch.testing.assert_close(fast_flat, ref_flat, rtol=0, atol=1e-5)
+    np.testing.assert_allclose(fast_losses, ref_losses, rtol=1e-5)
+    assert (fast_flat - plain_flat).abs().max() > 1e-4

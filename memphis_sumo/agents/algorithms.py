@@ -133,6 +133,11 @@ class AgentConfig:
     demo_steps: int = 0
     demo_share: float = 0.25
     demo_margin: float = 5.0  # about one step's reward (the paper's +5)
+    # ours: > 0: advantage learning (Bellemare et al. 2016): every TD target is lowered by
+    # this fraction of the action's gap to the best action, max_a' Q_target(s, a') -
+    # Q_target(s, a), so that at the fixed point the gaps are 1 / (1 - it) times wider and a
+    # small error in Q no longer flips the greedy action. 0: off (the paper: Bellman targets)
+    advantage_learning: float = 0.0
 
     @property
     def flags(self) -> UpdateFlags:
@@ -176,6 +181,10 @@ class AgentConfig:
             raise ValueError(f"demo_steps: expected an integer >= 0, got {self.demo_steps}")
         if not 0.0 < self.demo_share < 1.0:
             raise ValueError(f"demo_share: expected a number in (0, 1), got {self.demo_share}")
+        if not 0.0 <= self.advantage_learning < 1.0:
+            raise ValueError(
+                f"advantage_learning: expected a number in [0, 1), got {self.advantage_learning}"
+            )
         if self.demo_margin < 0:
             raise ValueError(f"demo_margin: expected a number >= 0, got {self.demo_margin}")
         if any(h < 1 for h in self.hidden_sizes):
@@ -272,12 +281,18 @@ def epsilon_at(config: AgentConfig, episode: int, step: int) -> float:
 
 
 def td_targets(
-    batch: Batch, online: nn.Module, target: nn.Module, gamma: float, double_q: bool
+    batch: Batch,
+    online: nn.Module,
+    target: nn.Module,
+    gamma: float,
+    double_q: bool,
+    advantage: float = 0.0,
 ) -> torch.Tensor:
     """`r + gamma * (1 - terminated) * V(s')`: a crash ends the return, a time limit does not.
 
     `V(s') = max_a Q_target(s', a)`, or with double targets `Q_target(s', argmax_a Q_online(s', a))`.
-    Without a target network, pass the online network as `target`.
+    Without a target network, pass the online network as `target`. With `advantage` > 0, minus
+    `advantage * (max_a' Q_target(s, a') - Q_target(s, a))` (AgentConfig.advantage_learning).
     """
     with torch.no_grad():
         next_q = target(batch.next_obs)
@@ -286,7 +301,12 @@ def td_targets(
             next_value = next_q.gather(1, best).squeeze(1)
         else:
             next_value = next_q.max(dim=1).values
-        return batch.rewards + gamma * (1.0 - batch.terminated) * next_value
+        targets = batch.rewards + gamma * (1.0 - batch.terminated) * next_value
+        if advantage > 0:
+            q = target(batch.obs)
+            gap = q.max(dim=1).values - q.gather(1, batch.actions.unsqueeze(1)).squeeze(1)
+            targets = targets - advantage * gap
+        return targets
 
 
 def bootstrap_network(flags: UpdateFlags, online: nn.Module, target: nn.Module) -> nn.Module:
@@ -305,6 +325,7 @@ def update(
     loss: str = "mse",
     max_grad_norm: float = 0.0,
     margin: float = 0.0,
+    advantage: float = 0.0,
 ) -> torch.Tensor:
     """One gradient step on the TD error of `batch` (plus, on its `expert` rows, the
     large-margin loss with `margin`); returns the loss (a 0-d tensor).
@@ -325,6 +346,7 @@ def update(
             loss=loss,
             max_grad_norm=max_grad_norm,
             margin=margin,
+            advantage=advantage,
         )
     value = fast_update(
         online,  # type: ignore[arg-type]
@@ -336,6 +358,7 @@ def update(
         loss=loss,
         max_grad_norm=max_grad_norm,
         margin=margin,
+        advantage=advantage,
     )
     return torch.tensor(value, dtype=torch.float32)
 
@@ -351,9 +374,10 @@ def torch_update(
     loss: str = "mse",
     max_grad_norm: float = 0.0,
     margin: float = 0.0,
+    advantage: float = 0.0,
 ) -> torch.Tensor:
     """`update` in plain torch (autograd + the optimizer's step): the reference implementation."""
-    targets = td_targets(batch, online, target, gamma, double_q)
+    targets = td_targets(batch, online, target, gamma, double_q, advantage)
     q = online(batch.obs)
     q_taken = q.gather(1, batch.actions.unsqueeze(1)).squeeze(1)
     if loss == "huber":

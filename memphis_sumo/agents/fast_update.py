@@ -76,13 +76,14 @@ def _bias_relu(h, bias, relu):
 
 @numba.njit(cache=True, error_model="numpy")
 def _td_loss(
-    q, q_next, q_next_online, actions, rewards, terminated, expert, gamma, double_q, huber,
-    margin, delta, g_bias,
+    q, q_next, q_next_online, q_target, actions, rewards, terminated, expert, gamma, double_q,
+    huber, margin, advantage, delta, g_bias,
 ):  # fmt: skip
     """TD targets, the loss (mean over the batch) and its gradient w.r.t. the Q-values.
 
     Targets: `r + gamma * (1 - terminated) * V(s')`, `V(s') = max_a q_next(s', a)`, or with
-    `double_q` `q_next(s', argmax_a q_next_online(s', a))`. On rows with `expert` 1, plus
+    `double_q` `q_next(s', argmax_a q_next_online(s', a))`; with `advantage` > 0, minus
+    `advantage * (max_a q_target(s, a) - q_target(s, a_taken))`. On rows with `expert` 1, plus
     `algorithms.margin_loss`. `delta` gets dLoss/dQ, `g_bias` its column sums (the last
     layer's bias gradient).
     """
@@ -108,6 +109,12 @@ def _td_loss(
                 if q_next[b, a] > value or np.isnan(q_next[b, a]):
                     value = q_next[b, a]
         target = rewards[b] + g32 * (_F32(1.0) - terminated[b]) * value
+        if advantage > 0.0:
+            best_here = q_target[b, 0]
+            for a in range(1, n_actions):
+                if q_target[b, a] > best_here or np.isnan(q_target[b, a]):
+                    best_here = q_target[b, a]
+            target = target - _F32(advantage) * (best_here - q_target[b, a_taken])
         d = q[b, a_taken] - target
         if huber:  # smooth L1 with beta 1, as F.smooth_l1_loss
             z = abs(d)
@@ -267,7 +274,8 @@ class _Workspace:
         def activations() -> list[np.ndarray]:
             return [np.zeros((n_batch, width), np.float32) for width in sizes]
 
-        self.acts, self.acts_next, self.acts_next_online = (
+        self.acts, self.acts_next, self.acts_next_online, self.acts_target = (
+            activations(),
             activations(),
             activations(),
             activations(),
@@ -348,6 +356,7 @@ def fast_update(
     loss: str,
     max_grad_norm: float,
     margin: float = 0.0,
+    advantage: float = 0.0,
 ) -> float:
     """`algorithms.torch_update`'s step on numpy arrays (float32, actions int64); the loss.
     `expert`: 1.0 on the rows the large-margin loss applies to (all zeros: none)."""
@@ -364,6 +373,9 @@ def fast_update(
         q_next_online = q_next
         if double_q:
             q_next_online = _forward(layers, next_obs, work.acts_next_online, log_columns)
+        q_target = q_next  # read only with advantage learning
+        if advantage > 0.0:
+            q_target = _forward(numpy_layers(target), obs, work.acts_target, log_columns)
         q = _forward(layers, obs, work.acts, log_columns)
         # -- loss, then backward layer by layer into the flat gradient -----------------------
         deltas, grads, acts = work.deltas, work.grad_layers, work.acts
@@ -372,6 +384,7 @@ def fast_update(
             q,
             q_next,
             q_next_online,
+            q_target,
             actions,
             rewards,
             terminated,
@@ -380,6 +393,7 @@ def fast_update(
             double_q,
             loss == "huber",
             margin,
+            advantage,
             deltas[last],
             grads[last][1],
         )

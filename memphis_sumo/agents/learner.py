@@ -162,6 +162,7 @@ class Learner:
             loss=cfg.loss,
             max_grad_norm=cfg.max_grad_norm,
             margin=cfg.demo_margin,
+            advantage=cfg.advantage_learning,
         )
         if self.policy_net is not self.q_net:
             with torch.no_grad():
