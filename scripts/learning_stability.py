@@ -9,7 +9,8 @@ trains `memphis-sumo train --algo ALGO --profile tuned --max-minutes M --seed S`
 evaluation: every --eval-every env steps, 20 greedy episodes on spawns 10000+) and writes
 report.md, results.json and eval_lap_rate.png to --out. `--analyse` skips the training and
 reads runs already in --runs; `--until-step N` counts only the evaluations up to N env steps, so
-that runs whose minutes held different step counts (this machine's speed varies) compare.
+that runs whose minutes held different step counts (this machine's speed varies) compare;
+`--first-seed S` runs seeds S.. (a second batch of 3 seeds: `--first-seed 3`).
 """
 
 from __future__ import annotations
@@ -127,7 +128,9 @@ def write_report(out: Path, args: argparse.Namespace, per_seed: dict[int, dict],
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--seeds", type=int, default=3, help="seeds 0..K-1 (default: 3)")
+    p.add_argument("--seeds", type=int, default=3, help="how many seeds (default: 3)")
+    p.add_argument("--first-seed", type=int, default=0, metavar="S",
+                   help="seeds S..S+K-1 (default: 0), e.g. a second batch of 3 from 3")  # fmt: skip
     p.add_argument("--max-minutes", type=float, default=5.0, help="per run (default: 5)")
     p.add_argument("--algo", default="modified-dqn", help="default: modified-dqn")
     p.add_argument("--scenario", type=Path, default=None, help="default: the campus loop")
@@ -141,7 +144,7 @@ def main() -> None:
                    help="count only evaluations up to env step N: the machine's speed varies, "
                    "so runs of the same minutes can differ in steps (default: all)")  # fmt: skip
     args = p.parse_args()
-    seeds = list(range(args.seeds))
+    seeds = list(range(args.first_seed, args.first_seed + args.seeds))
     runs = {s: args.runs / f"seed-{s}" for s in seeds}
     if not args.analyse:
         run_all([train_command(args, s, runs[s]) for s in seeds], max(1, args.jobs))
