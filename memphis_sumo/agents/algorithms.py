@@ -133,6 +133,11 @@ class AgentConfig:
     demo_steps: int = 0
     demo_share: float = 0.25
     demo_margin: float = 5.0  # about one step's reward (the paper's +5)
+    # ours: True: every training episode that laps joins the demonstration memory (capacity
+    # demo_steps, the oldest transitions overwritten first, so the scripted driver's give way
+    # to the agent's own laps) and gets the margin loss there (agents/self_imitation.py).
+    # Needs demo_steps > 0. False: off (the paper: none)
+    self_imitation: bool = False
     # ours: > 0: advantage learning (Bellemare et al. 2016): every TD target is lowered by
     # this fraction of the action's gap to the best action, max_a' Q_target(s, a') -
     # Q_target(s, a), so that at the fixed point the gaps are 1 / (1 - it) times wider and a
@@ -184,6 +189,11 @@ class AgentConfig:
         if not 0.0 <= self.advantage_learning < 1.0:
             raise ValueError(
                 f"advantage_learning: expected a number in [0, 1), got {self.advantage_learning}"
+            )
+        if self.self_imitation and not (self.demo_steps > 0 and self.flags.replay):
+            raise ValueError(
+                "self_imitation: needs demo_steps > 0 and a replay algorithm (the lapped "
+                "episodes join the demonstration memory)"
             )
         if self.demo_margin < 0:
             raise ValueError(f"demo_margin: expected a number >= 0, got {self.demo_margin}")

@@ -48,6 +48,7 @@ from memphis_sumo.agents.run_state import (
     write_config_record,
 )
 from memphis_sumo.agents.selection import BestModelKeeper
+from memphis_sumo.agents.self_imitation import LapRecorder
 from memphis_sumo.config import to_dict
 from memphis_sumo.envs.multi_track import laps_out_of_reach
 from memphis_sumo.envs.observation import layout_of
@@ -145,6 +146,7 @@ def train(
     def model() -> dict[str, Any]:
         return model_payload(cfg, learner.policy_net, run.obs_size, run.layout)
 
+    recorder = LapRecorder(config.num_envs) if cfg.self_imitation else None
     obs = run.reset_envs()
     progress = TrainProgress(run.budget, run.counters, cfg.algo, progress_bar)
     reset_step = np.zeros(config.num_envs, dtype=bool)  # next-step autoreset: only a reset
@@ -167,6 +169,11 @@ def train(
                 cut[valid],
             )  # fmt: skip
         run.counters.global_step += n_valid
+        if recorder is not None:  # self_imitation: the episodes that lap become demonstrations
+            lapped = info_array(infos, "lap_completed", config.num_envs, 0.0).astype(bool)
+            recorder.add(valid, lapped, obs, actions, rewards, next_obs, crashed, cut)
+            for episode in recorder.finish((terminated | truncated) & valid):
+                learner.add_demonstrations(*(column[-cfg.demo_steps :] for column in episode))
 
         # learn from replay, then sync the target network
         learner.learn(n_valid)
