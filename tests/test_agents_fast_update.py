@@ -258,26 +258,35 @@ def test_replay_batches_take_the_fast_path():
     assert float(opt.steps[0]) == 1.0
 
 
+def _run_with_expert_rows(
+    fast: bool, seed: int, expert_share: float, sync_every: int = 0, **kwargs
+) -> tuple[torch.Tensor, list[float]]:
+    """30 updates on batches with `expert_share` of the rows marked expert (margin 0.5, clip
+    10, `kwargs` to the update); the target re-synced every `sync_every` (0: never)."""
+    online, target = _nets("log")
+    opt = make_optimizer(online, LR, fast=fast)
+    step = update if fast else torch_update
+    gen = torch.Generator().manual_seed(seed)
+    losses = []
+    for i in range(30):
+        expert = (torch.rand(128, generator=gen) < expert_share).float()
+        batch = _batch(gen)._replace(expert=expert)
+        value = step(
+            online, target, opt, batch, gamma=GAMMA, max_grad_norm=10.0, margin=0.5, **kwargs
+        )
+        losses.append(value.item())
+        if sync_every and i % sync_every == sync_every - 1:
+            target.load_state_dict(online.state_dict())
+    return online.flat.clone(), losses
+
+
 @pytest.mark.parametrize("loss", ["mse", "huber"])
 def test_fast_update_matches_torch_with_the_margin_loss_on_expert_rows(loss):
     """DQfD's large-margin term (algorithms.margin_loss) on a third of the rows: the compiled
     update moves the parameters as torch's autograd does."""
-    results = []
-    for fast in (True, False):
-        online, target = _nets("log")
-        opt = make_optimizer(online, LR, fast=fast)
-        gen = torch.Generator().manual_seed(5)
-        losses = []
-        for _ in range(30):
-            batch = _batch(gen)._replace(expert=(torch.rand(128, generator=gen) < 0.33).float())
-            step = update if fast else torch_update
-            value = step(
-                online, target, opt, batch, gamma=GAMMA, double_q=False, loss=loss,
-                max_grad_norm=10.0, margin=0.5,
-            )  # fmt: skip
-            losses.append(value.item())
-        results.append((online.flat.clone(), losses))
-    (fast_flat, fast_losses), (ref_flat, ref_losses) = results
+    (fast_flat, fast_losses), (ref_flat, ref_losses) = (
+        _run_with_expert_rows(fast, 5, 0.33, double_q=False, loss=loss) for fast in (True, False)
+    )
     torch.testing.assert_close(fast_flat, ref_flat, rtol=0, atol=1e-5)
     np.testing.assert_allclose(fast_losses, ref_losses, rtol=1e-5)
 
@@ -287,24 +296,11 @@ def test_fast_update_matches_torch_with_advantage_learning(double_q):
     """Advantage learning's target term (algorithms.td_targets) with the margin loss on some
     rows: the compiled update moves the parameters as torch's autograd does, and not as it
     does without the term."""
-    results = []
-    for fast, advantage in ((True, 0.9), (False, 0.9), (True, 0.0)):
-        online, target = _nets("log")
-        opt = make_optimizer(online, LR, fast=fast)
-        gen = torch.Generator().manual_seed(7)
-        losses = []
-        for i in range(30):
-            batch = _batch(gen)._replace(expert=(torch.rand(128, generator=gen) < 0.25).float())
-            step = update if fast else torch_update
-            value = step(
-                online, target, opt, batch, gamma=GAMMA, double_q=double_q, loss="huber",
-                max_grad_norm=10.0, margin=0.5, advantage=advantage,
-            )  # fmt: skip
-            losses.append(value.item())
-            if i % 10 == 9:
-                target.load_state_dict(online.state_dict())
-        results.append((online.flat.clone(), losses))
-    (fast_flat, fast_losses), (ref_flat, ref_losses), (plain_flat, _) = results
+    runs = [
+        _run_with_expert_rows(fast, 7, 0.25, 10, double_q=double_q, loss="huber", advantage=a)
+        for fast, a in ((True, 0.9), (False, 0.9), (True, 0.0))
+    ]
+    (fast_flat, fast_losses), (ref_flat, ref_losses), (plain_flat, _) = runs
     torch.testing.assert_close(fast_flat, ref_flat, rtol=0, atol=1e-5)
     np.testing.assert_allclose(fast_losses, ref_losses, rtol=1e-5)
     assert (fast_flat - plain_flat).abs().max() > 1e-4
