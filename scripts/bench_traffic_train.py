@@ -191,7 +191,7 @@ def main() -> None:
 
         torch.set_num_threads(1)
         learner = Learner(
-            make_config("dqn", "tuned", learning_starts=0),
+            make_config("dqn", "tuned", traffic=True, learning_starts=0),
             obs_size, n_actions, seed=0,
         )  # fmt: skip
         timers = {k: (lambda vec, rng: time_learning(vec, args.seconds, learner)) for k in vecs}

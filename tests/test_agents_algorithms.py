@@ -12,6 +12,7 @@ from torch import nn
 from memphis_sumo.agents.algorithms import (
     ALGORITHMS,
     TUNED,
+    TUNED_TRACK,
     AgentConfig,
     bootstrap_network,
     epsilon_at,
@@ -120,8 +121,12 @@ def test_paper_defaults_and_tuned_differences():
     assert (paper.gamma, paper.epsilon_start, paper.epsilon_end) == (0.97, 0.99, 0.001)
     assert paper.loss == "mse" and paper.train_frequency == 1 and paper.hidden_sizes == (64, 64)
     tuned = make_config("modified-dqn", "tuned")
-    for name, value in TUNED.items():
+    for name, value in {**TUNED, **TUNED_TRACK}.items():
         assert getattr(tuned, name) == value
+    # in SUMO traffic, and without a replay memory, the tuned profile has no demonstrations
+    for config in (make_config("dqn", "tuned", traffic=True), make_config("vanilla-nn", "tuned")):
+        assert (config.demo_steps, config.self_imitation, config.value_init) == (0, False, "zero")
+        assert config.learning_rate == TUNED["learning_rate"]
     # the tuned profile keeps the paper's network, batch and discount
     assert (tuned.hidden_sizes, tuned.batch_size, tuned.gamma) == ((64, 64), 128, 0.97)
     with pytest.raises(ValueError, match="gamma"):

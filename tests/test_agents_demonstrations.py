@@ -61,7 +61,9 @@ def test_demonstrations_need_replay_and_a_track_env():
     with pytest.raises(ValueError, match="demo_share"):
         make_config("dqn", "tuned", demo_steps=10, demo_share=1.0)
     with pytest.raises(ValueError, match="no demonstration memory"):
-        Learner(make_config("dqn", "tuned"), 3, 3, 0).add_demonstrations(*_transitions(1, 3, 0))
+        Learner(make_config("dqn", "tuned", traffic=True), 3, 3, 0).add_demonstrations(
+            *_transitions(1, 3, 0)
+        )
     with pytest.raises(UserError, match="track envs only"):
         scripted_transitions(gym.make("CartPole-v1"), 10, seed=0)
 

@@ -13,6 +13,7 @@ from memphis_sumo.agents.learner import Learner
 
 
 def _filled_learner(averaging: float, **overrides: object) -> Learner:
+    overrides = {"value_init": "zero", **overrides}  # the biases as torch starts them
     config = make_config("dqn", "tuned", learning_starts=8, batch_size=8, train_frequency=1,
                          policy_averaging=averaging, **overrides)  # fmt: skip
     learner = Learner(config, obs_size=7, n_actions=3, seed=0)

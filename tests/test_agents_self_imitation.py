@@ -3,9 +3,9 @@
 from __future__ import annotations
 
 import numpy as np
-import pytest
 
 from memphis_sumo.agents.algorithms import make_config
+from memphis_sumo.agents.learner import Learner
 from memphis_sumo.agents.self_imitation import LapRecorder
 
 
@@ -38,9 +38,9 @@ def test_only_an_episode_that_lapped_is_handed_over_whole():
     assert list(recorder.finish(np.array([True, True]))) == []
 
 
-def test_self_imitation_needs_a_demonstration_memory():
-    with pytest.raises(ValueError, match="self_imitation"):
-        make_config("modified-dqn", "tuned", self_imitation=True)
-    with pytest.raises(ValueError, match="self_imitation"):
-        make_config("vanilla-nn", "tuned", self_imitation=True, demo_steps=100)
-    assert make_config("modified-dqn", "tuned", self_imitation=True, demo_steps=100).self_imitation
+def test_self_imitation_without_a_demonstration_memory_has_nothing_to_join():
+    """`--agent demo_steps=0` over the tuned profile turns self-imitation off with it."""
+    config = make_config("modified-dqn", "tuned", demo_steps=0)
+    assert config.self_imitation and Learner(config, 7, 3, 0).demos is None
+    with_memory = make_config("modified-dqn", "tuned", demo_steps=100)
+    assert Learner(with_memory, 7, 3, 0).demos is not None

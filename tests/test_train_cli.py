@@ -65,11 +65,13 @@ def test_agent_overrides_apply_to_the_profile_and_are_recorded(tmp_path):
     out = tmp_path / "run"
     argv = ["train", "--algo", "dqn", "--profile", "tuned", "--episodes", "1", "--out", str(out),
             "--max-episode-steps", "20", "--eval-episodes", "1", "--confirm-episodes", "0",
-            "--agent", "learning_rate=2e-4", "--agent", "loss=mse", "--no-progress"]  # fmt: skip
+            "--agent", "learning_rate=2e-4", "--agent", "loss=mse", "--agent", "demo_steps=100",
+            "--no-progress"]  # fmt: skip
     assert main(argv) == 0
     agent = json.loads((out / "config.json").read_text())["agent"]
     assert agent["learning_rate"] == 2e-4 and agent["loss"] == "mse"
-    assert agent["buffer_capacity"] == 500_000  # the rest is the tuned profile
+    assert agent["buffer_capacity"] == 500_000  # the rest is the tuned profile (a track env's)
+    assert agent["self_imitation"] and agent["value_init"] == "survival"
 
 
 def _scenario_with_agent(tmp_path, table: str):
@@ -86,7 +88,8 @@ def test_a_scenario_agent_table_applies_over_the_profile_and_under_agent_flags(t
     out = tmp_path / "run"
     argv = ["train", "--algo", "dqn", "--profile", "tuned", "--episodes", "1", "--out", str(out),
             "--scenario", str(scenario), "--max-episode-steps", "20", "--eval-episodes", "1",
-            "--confirm-episodes", "0", "--agent", "batch_size=32", "--no-progress"]  # fmt: skip
+            "--confirm-episodes", "0", "--agent", "batch_size=32", "--agent", "demo_steps=100",
+            "--no-progress"]  # fmt: skip
     assert main(argv) == 0
     agent = json.loads((out / "config.json").read_text())["agent"]
     assert agent["learning_rate"] == 3e-4  # the file's

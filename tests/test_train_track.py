@@ -24,7 +24,7 @@ from memphis_sumo.scenario import env_factories
 def _train(out, algo="modified-dqn", steps=700, seed=0, num_envs=1, **env):
     make_env, make_vec = env_factories(None, random_spawn=True, **env)
     config = TrainConfig(
-        agent=make_config(algo, "tuned"),
+        agent=make_config(algo, "tuned", demo_steps=300),  # the profile's 50k: ~20 s
         seed=seed,
         episodes=10_000,
         max_env_steps=steps,
@@ -76,7 +76,7 @@ def test_best_model_is_confirmed_and_its_score_reproduces_sequentially(tmp_path)
     """best.pt's evaluation (batched, screen + confirmation) is what `evaluate` would give."""
     make_env, make_vec = env_factories(None, random_spawn=True)
     config = TrainConfig(
-        agent=make_config("modified-dqn", "tuned"),
+        agent=make_config("modified-dqn", "tuned", demo_steps=300),
         max_env_steps=1500,
         eval_every_steps=500,
         eval_episodes=2,

@@ -41,6 +41,7 @@ confirm_episodes = 0
 [agent]
 learning_starts = 200
 train_frequency = 4
+demo_steps = 200  # the tuned profile's 50k scripted steps would take ~20 s a trial
 {agent}
 
 [env]

@@ -23,18 +23,21 @@ Each algorithm is a choice of four flags (`ALGORITHMS`), not a copied variant:
 | replay memory / start | 3000 / 500       | 500000 / 1000                                 |
 | priority_factor       | 5.0              | 0.25 (modified DQN only)                      |
 | learning rate (Adam)  | 1e-3             | 5e-4                                          |
+| demonstrations        | none             | track envs: 50k scripted steps, DQfD margin (`TUNED_TRACK`) |
+| self-imitation        | off              | track envs: lapped training episodes join them |
+| value_init            | zero             | track envs: survival (r / (1 - gamma))       |
 
 Unchanged: the 7-64-64-3 network, batch 128, gamma 0.97. Tried on the tuned profile and not
 adopted (both made the best model worse, seeds 0 and 1, 4 min runs): Polyak target updates and a
 linear learning-rate decay. `policy_averaging` (off in both profiles) makes the greedy policy a
 running average of the online weights; with a learning rate of 1e-4 it gives a steadier curve
 on the campus loop but slower learning on the street track set (docs/results/stability).
-`value_init = "survival"` (off in both) starts the output biases at the value of going on for
-ever; with averaging at 1e-3 it steadies the campus curve until ~250k steps (same report).
 `settle_lap_rate` (off in both) cuts the learning rate once best.pt laps that often; the curve
-still falls away afterwards, later and more slowly (same report).
-`demo_steps` (off in both; on in scenarios/many_streets.toml's [agent] table) learns from the
-scripted driver's transitions with DQfD's large-margin loss (envs/demonstrations.py).
+still falls away afterwards, later and more slowly (same report). `advantage_learning` (off in
+both) widens the gaps between actions; it did not steady the curve either (same report).
+The last three rows (`TUNED_TRACK`) apply to the replay algorithms on track envs, where the
+scripted driver drives (envs/demonstrations.py); in SUMO traffic (`traffic=True`) the tuned
+profile is `TUNED` alone, as measured there (docs/results/traffic).
 """
 
 from __future__ import annotations
@@ -136,7 +139,8 @@ class AgentConfig:
     # ours: True: every training episode that laps joins the demonstration memory (capacity
     # demo_steps, the oldest transitions overwritten first, so the scripted driver's give way
     # to the agent's own laps) and gets the margin loss there (agents/self_imitation.py).
-    # Needs demo_steps > 0. False: off (the paper: none)
+    # Without that memory (demo_steps = 0, or no replay) there is nothing to join: no effect,
+    # so `--agent demo_steps=0` turns both off. False: off (the paper: none)
     self_imitation: bool = False
     # ours: > 0: advantage learning (Bellemare et al. 2016): every TD target is lowered by
     # this fraction of the action's gap to the best action, max_a' Q_target(s, a') -
@@ -189,11 +193,6 @@ class AgentConfig:
         if not 0.0 <= self.advantage_learning < 1.0:
             raise ValueError(
                 f"advantage_learning: expected a number in [0, 1), got {self.advantage_learning}"
-            )
-        if self.self_imitation and not (self.demo_steps > 0 and self.flags.replay):
-            raise ValueError(
-                "self_imitation: needs demo_steps > 0 and a replay algorithm (the lapped "
-                "episodes join the demonstration memory)"
             )
         if self.demo_margin < 0:
             raise ValueError(f"demo_margin: expected a number >= 0, got {self.demo_margin}")
@@ -249,15 +248,37 @@ TUNED: dict[str, object] = {
 }
 
 
+# What `--profile tuned` adds on track envs, for the replay algorithms (a demonstration memory
+# and the survival init live beside the replay memory). Together they are what keeps the campus
+# loop's greedy lap rate up once it gets there: 12 seeds, 5 min each, 1..12 (docs/results/
+# stability, "The tuned profile"), against 8 of 12 with the first two alone and 3 of 9 with the
+# demonstrations alone.
+TUNED_TRACK: dict[str, object] = {
+    # the scripted driver's 50k steps (~20 s), learnt from with DQfD's large-margin loss: the
+    # network starts from a driver that laps instead of finding the corners by crashing
+    "demo_steps": 50_000,
+    # every training episode that laps joins that memory, so the margin loss holds the network
+    # to its own lapping line as well (the scripted driver's steps give way, oldest first)
+    "self_imitation": True,
+    # the output biases start at the value of going on for ever (5 / 0.03 ~ 167 on the campus
+    # loop), so the Q-values need not climb there over ~100 target syncs while the policy
+    # learns from them: the slides after ~100k steps stopped
+    "value_init": "survival",
+}
+
+
 def layered_config(
-    algo: str, profile: str, layers: Sequence[tuple[str, Mapping[str, Any]]]
+    algo: str,
+    profile: str,
+    layers: Sequence[tuple[str, Mapping[str, Any]]],
+    traffic: bool = False,
 ) -> AgentConfig:
-    """The profile's config with each `(where, fields)` layer applied in turn (e.g. a scenario
-    file's [agent] table, then --agent flags); a bad field or value is a UserError naming the
-    layer it came from."""
+    """The profile's config (for a SUMO traffic env if `traffic`) with each `(where, fields)`
+    layer applied in turn (e.g. a scenario file's [agent] table, then --agent flags); a bad
+    field or value is a UserError naming the layer it came from."""
     from memphis_sumo.config import from_dict, to_dict
 
-    config = make_config(algo, profile)
+    config = make_config(algo, profile, traffic=traffic)
     values = to_dict(config)
     for where, fields in layers:
         if fields:
@@ -266,13 +287,18 @@ def layered_config(
     return config
 
 
-def make_config(algo: str, profile: str = "paper", **overrides: object) -> AgentConfig:
-    """The resolved config for `algo` under `profile`, with optional field overrides."""
+def make_config(
+    algo: str, profile: str = "paper", traffic: bool = False, **overrides: object
+) -> AgentConfig:
+    """The resolved config for `algo` under `profile`, with optional field overrides; the
+    tuned profile of a track env unless `traffic` (a SUMO traffic env: no scripted driver)."""
     if profile not in ("paper", "tuned"):
         raise ValueError(f"profile: expected 'paper' or 'tuned', got {profile!r}")
     values: dict[str, object] = {"algo": algo, "profile": profile}
     if profile == "tuned":
         values.update(TUNED)
+        if not traffic and algo in ALGORITHMS and ALGORITHMS[algo].replay:
+            values.update(TUNED_TRACK)
     values.update(overrides)
     config = AgentConfig(**values)  # type: ignore[arg-type]
     config.validate()

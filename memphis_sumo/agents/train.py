@@ -146,7 +146,8 @@ def train(
     def model() -> dict[str, Any]:
         return model_payload(cfg, learner.policy_net, run.obs_size, run.layout)
 
-    recorder = LapRecorder(config.num_envs) if cfg.self_imitation else None
+    use_laps = cfg.self_imitation and learner.demos is not None
+    recorder = LapRecorder(config.num_envs) if use_laps else None
     obs = run.reset_envs()
     progress = TrainProgress(run.budget, run.counters, cfg.algo, progress_bar)
     reset_step = np.zeros(config.num_envs, dtype=bool)  # next-step autoreset: only a reset

@@ -43,7 +43,10 @@ def agent_config(algo: str, profile: str, items: list[str], scenario: Any = None
         flags[field] = toml_value(text)
     table = getattr(scenario, "agent", {})
     return layered_config(
-        algo, profile, [(f"{getattr(scenario, 'path', None)}: [agent]", table), ("--agent", flags)]
+        algo,
+        profile,
+        [(f"{getattr(scenario, 'path', None)}: [agent]", table), ("--agent", flags)],
+        traffic=bool(getattr(scenario, "has_traffic", False)),
     )
 
 

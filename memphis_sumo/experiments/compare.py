@@ -84,13 +84,15 @@ class RunSpec:
 def compare_specs(config: Any, out_dir: Path) -> list[RunSpec]:
     """The runs of `run_compare` for a CompareConfig, in its order."""
     out_dir = Path(out_dir).resolve()
-    table = load_scenario(Path(config.scenario)).agent if config.scenario is not None else {}
-    layers = [(f"{config.scenario}: [agent]", table)]  # the scenario's [agent], as train applies it
+    scenario = load_scenario(Path(config.scenario)) if config.scenario is not None else None
+    # the scenario's [agent], as train applies it
+    layers = [(f"{config.scenario}: [agent]", scenario.agent if scenario else {})]
+    traffic = bool(scenario and scenario.has_traffic)
     specs = []
     for algo in config.algos:
         for seed in range(config.seeds):
             train = TrainConfig(
-                agent=layered_config(algo, config.profile, layers),
+                agent=layered_config(algo, config.profile, layers, traffic=traffic),
                 seed=seed,
                 episodes=config.episodes,
                 max_minutes=config.minutes_per_run,

@@ -197,7 +197,7 @@ def _train_in_traffic(config: DemoConfig, tmp: Path) -> tuple[Path, dict[str, An
     scenario = str(config.rule_scenario)
     make_env, make_vec = env_factories(Path(scenario))
     train_config = TrainConfig(
-        agent=make_config(TRAFFIC_ALGO, "tuned"),
+        agent=make_config(TRAFFIC_ALGO, "tuned", traffic=True),
         seed=config.seed,
         episodes=1_000_000,
         max_minutes=config.traffic_train_minutes,

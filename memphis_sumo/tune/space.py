@@ -160,6 +160,7 @@ def load_sweep(path: Path) -> SweepSpec:
     """Read and validate a sweep file; any bad key or value is a UserError naming it."""
     from memphis_sumo.agents.algorithms import ALGO_NAMES, AgentConfig, make_config
     from memphis_sumo.envs.track_env import TrackEnvConfig
+    from memphis_sumo.scenario.files import load_scenario
 
     path = Path(path)
     data = load_toml(path)
@@ -225,7 +226,8 @@ def load_sweep(path: Path) -> SweepSpec:
         )
 
     # [agent] and [env]: every candidate value must make a valid config
-    base_agent = to_dict(make_config(algo, profile))
+    traffic = scenario is not None and load_scenario(Path(scenario)).has_traffic
+    base_agent = to_dict(make_config(algo, profile, traffic=traffic))
     agent = _space(path, "agent", tables["agent"], AgentConfig, base_agent, ("profile",))
     env = _space(path, "env", tables["env"], TrackEnvConfig, {}, ENV_RESERVED + ("track",))
     if "algo" in agent:
@@ -233,7 +235,7 @@ def load_sweep(path: Path) -> SweepSpec:
         for value in choices:  # each algorithm's profile defaults, with the fixed fields
             fixed = {k: v for k, v in agent.items() if not isinstance(v, Dimension)}
             fixed.pop("algo")
-            base = to_dict(make_config(value, profile))
+            base = to_dict(make_config(value, profile, traffic=traffic))
             from_dict(AgentConfig, {**base, **fixed}, f"{path}: [agent] (algo {value!r})")
 
     return SweepSpec(

@@ -40,11 +40,15 @@ def build_run(config: dict[str, Any]):
     agent_values = values["agent"]
     algo = agent_values.pop("algo", config["algo"])
     scenario = None if config["scenario"] is None else Path(config["scenario"])
-    table = load_scenario(scenario).agent if scenario is not None else {}
+    loaded = load_scenario(scenario) if scenario is not None else None
     agent = layered_config(
         algo,
         config["profile"],
-        [(f"{scenario}: [agent]", table), ("trial agent config", agent_values)],
+        [
+            (f"{scenario}: [agent]", loaded.agent if loaded else {}),
+            ("trial agent config", agent_values),
+        ],
+        traffic=bool(loaded and loaded.has_traffic),
     )  # the profile, the scenario file's [agent] table, then the trial's values (as train)
     env = values["env"]
     overrides = {"random_spawn": True, **env}
