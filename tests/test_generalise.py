@@ -33,7 +33,8 @@ def _write(path: Path, network: str, track: str) -> Path:
 @pytest.fixture()
 def files(tmp_path):
     good = _write(tmp_path / "good.toml", GRID, 'circuit = "random"\nlength_m = [400, 2000]')
-    (tmp_path / "set.toml").write_text('tracks = ["good.toml"]\n')
+    # 300 scripted steps, not the tuned profile's 50k (~20 s)
+    (tmp_path / "set.toml").write_text('tracks = ["good.toml"]\n[agent]\ndemo_steps = 300\n')
     return tmp_path, good
 
 
@@ -135,7 +136,8 @@ def test_a_tiny_run_writes_the_report(files):
     assert (out / "learning_curves.png").is_file()
     report = (out / "report.md").read_text()
     assert "### good" in report and "train --algo modified-dqn --profile tuned" in report
-    assert "[agent] table" not in report  # this training set has none
+    assert "[agent] table: `demo_steps = 300`" in report
+    assert "300 steps of the scripted driver" in report and "self-imitation" in report
 
     # the same models on one more held-out circuit: nothing trains again
     trained = (tmp / "report-runs" / "modified-dqn-seed0" / "best.pt").stat().st_mtime_ns
@@ -163,11 +165,13 @@ def test_report_commands_name_python_not_this_interpreters_path():
     )
 
 
-def test_the_report_says_what_the_training_sets_agent_table_gives_ours():
-    from memphis_sumo.report.generalise_report import _agent_table_lines
+def test_the_report_says_what_the_training_sets_agent_table_and_the_profile_give_ours():
+    from memphis_sumo.report.generalise_report import _agent_lines
 
-    assert _agent_table_lines({}) == []
-    text = " ".join(_agent_table_lines({"demo_steps": 50000, "learning_rate": 1e-4}))
-    assert "`demo_steps = 50000`, `learning_rate = 0.0001`" in text
-    assert "DQfD" in text and "PPO learns from its own experience only" in text
-    assert "DQfD" not in " ".join(_agent_table_lines({"learning_rate": 1e-4}))
+    assert _agent_lines({}, {"demo_steps": 0}) == []
+    text = " ".join(_agent_lines({"learning_rate": 1e-4}, {"demo_steps": 50000}))
+    assert "[agent] table: `learning_rate = 0.0001`" in text
+    assert "50000 steps of the scripted driver" in text and "self-imitation" not in text
+    assert "PPO learns from its own experience only" in text
+    text = " ".join(_agent_lines({}, {"demo_steps": 400, "self_imitation": True}))
+    assert "[agent]" not in text and "400 steps" in text and "self-imitation" in text

@@ -137,7 +137,8 @@ def train(
 
         demo_env = run.make_env()
         try:
-            learner.add_demonstrations(*scripted_transitions(demo_env, cfg.demo_steps, config.seed))
+            demos = scripted_transitions(demo_env, cfg.demo_steps, config.seed, progress_bar)
+            learner.add_demonstrations(*demos)
         finally:
             demo_env.close()
     run.open_log()

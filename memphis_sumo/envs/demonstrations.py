@@ -8,6 +8,7 @@ and time limit, each track of a track set an equal share.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -15,10 +16,14 @@ import numpy as np
 from memphis_sumo.errors import UserError
 
 
-def scripted_transitions(env: Any, steps: int, seed: int) -> tuple[np.ndarray, ...]:
+def scripted_transitions(
+    env: Any, steps: int, seed: int, progress_bar: bool = False
+) -> tuple[np.ndarray, ...]:
     """(obs, actions, rewards, next_obs, terminated, truncated) of `steps` transitions of the
     scripted driver, split evenly over the tracks of `env`; episode k of a track is seeded
     `seed + k`. `terminated` is a crash; a lap that ends the episode counts as truncated."""
+    from tqdm.auto import tqdm
+
     from memphis_sumo.envs.multi_track import track_envs
     from memphis_sumo.envs.planner import Planner
 
@@ -29,14 +34,18 @@ def scripted_transitions(env: Any, steps: int, seed: int) -> tuple[np.ndarray, .
             f"{type(env.unwrapped).__name__} (set --agent demo_steps=0 for this scenario)"
         )
     parts: list[tuple[np.ndarray, ...]] = []
-    for k, track_env in enumerate(envs):
-        share = steps // len(envs) + (1 if k < steps % len(envs) else 0)
-        parts.append(_drive(track_env, Planner.for_env(track_env), share, seed))
+    with tqdm(total=steps, desc="scripted driver", unit="step", disable=not progress_bar) as bar:
+        for k, track_env in enumerate(envs):
+            share = steps // len(envs) + (1 if k < steps % len(envs) else 0)
+            parts.append(_drive(track_env, Planner.for_env(track_env), share, seed, bar.update))
     return tuple(np.concatenate(column) for column in zip(*parts, strict=True))
 
 
-def _drive(env: Any, driver: Any, steps: int, seed: int) -> tuple[np.ndarray, ...]:
-    """`steps` transitions of `driver` on one track env, episode after episode."""
+def _drive(
+    env: Any, driver: Any, steps: int, seed: int, on_episode: Callable[[int], object]
+) -> tuple[np.ndarray, ...]:
+    """`steps` transitions of `driver` on one track env, episode after episode
+    (`on_episode(n)` after each, with its n steps: the progress bar)."""
     size = int(np.prod(env.observation_space.shape))
     obs_out = np.zeros((steps, size), np.float32)
     next_out = np.zeros((steps, size), np.float32)
@@ -46,6 +55,7 @@ def _drive(env: Any, driver: Any, steps: int, seed: int) -> tuple[np.ndarray, ..
     truncated = np.zeros(steps, np.float32)
     n, episode = 0, 0
     while n < steps:
+        begin = n
         obs, info = env.reset(seed=seed + episode)
         driver.reset()
         episode += 1
@@ -58,4 +68,5 @@ def _drive(env: Any, driver: Any, steps: int, seed: int) -> tuple[np.ndarray, ..
             terminated[n], truncated[n] = crashed, (bool(trunc) or (bool(term) and not crashed))
             n += 1
             done, obs = bool(term or trunc), next_obs
+        on_episode(n - begin)
     return obs_out, actions, rewards, next_out, terminated, truncated

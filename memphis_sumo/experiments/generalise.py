@@ -42,10 +42,24 @@ class GeneraliseConfig:
     evaluate_only: bool = False
 
 
+def ours_config(train_set: Any) -> Any:
+    """The AgentConfig that `train` gives ours: the tuned profile and the training set's
+    [agent] table."""
+    from memphis_sumo.agents.algorithms import layered_config
+
+    return layered_config(
+        "modified-dqn", "tuned", [(f"{train_set.path}: [agent]", train_set.agent)]
+    )
+
+
+def _demonstrations(agent: Any) -> dict[str, Any]:
+    """What of the scripted driver ours learns from (for the report: PPO learns without)."""
+    return {"demo_steps": agent.demo_steps, "self_imitation": agent.self_imitation}
+
+
 def check_inputs(config: GeneraliseConfig) -> list[Any]:
     """Load every scenario and build every track before anything runs: a missing file, an
     unreachable circuit or a net without a loop of the asked length is one UserError."""
-    from memphis_sumo.agents.algorithms import layered_config
     from memphis_sumo.scenario.files import TrackSet, load_scenario
 
     if not config.holdout:
@@ -58,8 +72,7 @@ def check_inputs(config: GeneraliseConfig) -> list[Any]:
     for scenario in scenarios[1:]:
         if isinstance(scenario, TrackSet):
             raise UserError(f"{scenario.path}: a held-out file is one circuit, not a track set")
-    train_set = scenarios[0]  # its [agent] table is checked here, not after the first run
-    layered_config("modified-dqn", "tuned", [(f"{train_set.path}: [agent]", train_set.agent)])
+    ours_config(scenarios[0])  # the training set's [agent] table is checked here, not later
     for scenario in scenarios:
         tracks = scenario.tracks if isinstance(scenario, TrackSet) else (scenario,)
         for track in tracks:
@@ -239,6 +252,7 @@ def run_generalise(config: GeneraliseConfig) -> Path:
     results: dict[str, Any] = {
         "commands": [], "rows": [], "curves": {}, "maps": {}, "training": [],
         "agent": dict(scenarios[0].agent),  # the training set's [agent] table (ours only)
+        "demonstrations": _demonstrations(ours_config(scenarios[0])),
     }  # fmt: skip
     if config.evaluate_only:
         _check_trained(config, runs)

@@ -87,18 +87,25 @@ def learning_curves(curves: dict[str, list[list[tuple[float, float]]]], path: Pa
     plt.close(fig)
 
 
-def _agent_table_lines(table: dict[str, Any]) -> list[str]:
-    """What the training set's [agent] table changes for ours (PPO ignores it)."""
-    if not table:
-        return []
-    fields = ", ".join(f"`{key} = {value!r}`" for key, value in table.items())
-    lines = [f"modified-dqn also takes the training set's [agent] table: {fields}."]
-    if table.get("demo_steps"):
-        lines.append(
-            "With `demo_steps` it learns from that many steps of the scripted driver on the "
-            "training tracks (DQfD's large-margin loss); PPO learns from its own experience only."
+def _agent_lines(table: dict[str, Any], demonstrations: dict[str, Any]) -> list[str]:
+    """What the training set's [agent] table changes for ours, and what ours learns from
+    beside its own experience (PPO ignores both)."""
+    lines = []
+    if table:
+        fields = ", ".join(f"`{key} = {value!r}`" for key, value in table.items())
+        lines.append(f"modified-dqn also takes the training set's [agent] table: {fields}.")
+    steps = demonstrations.get("demo_steps", 0)
+    if steps:
+        own = (
+            ", joined by its own lapped training episodes (self-imitation)"
+            if demonstrations.get("self_imitation")
+            else ""
         )
-    return [" ".join(lines), ""]
+        lines.append(
+            f"It learns from {steps} steps of the scripted driver on the training tracks "
+            f"(DQfD's large-margin loss){own}; PPO learns from its own experience only."
+        )
+    return [" ".join(lines), ""] if lines else []
 
 
 def write_report(directory: Path, config: Any, results: dict[str, Any]) -> None:
@@ -142,7 +149,7 @@ def write_report(directory: Path, config: Any, results: dict[str, Any]) -> None:
         "kernel; the env's own controls, same spawns) is the feasibility reference: a circuit "
         "it cannot lap proves nothing.",
         "",
-        *_agent_table_lines(results.get("agent", {})),
+        *_agent_lines(results.get("agent", {}), results.get("demonstrations", {})),
         "## Training",
         "",
         "| algorithm | seed | env steps | training episodes | laps in training |",
@@ -190,6 +197,7 @@ def write_report(directory: Path, config: Any, results: dict[str, Any]) -> None:
         "rows": results["rows"],
         "training": results.get("training", []),
         "agent": results.get("agent", {}),
+        "demonstrations": results.get("demonstrations", {}),
         "commands": results["commands"],
     }
     (directory / "results.json").write_text(strict_json(data))
