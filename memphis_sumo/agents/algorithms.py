@@ -249,10 +249,12 @@ TUNED: dict[str, object] = {
 
 
 # What `--profile tuned` adds on track envs, for the replay algorithms (a demonstration memory
-# and the survival init live beside the replay memory). Together they are what keeps the campus
-# loop's greedy lap rate up once it gets there: 12 seeds, 5 min each, 1..12 (docs/results/
-# stability, "The tuned profile"), against 8 of 12 with the first two alone and 3 of 9 with the
-# demonstrations alone.
+# and the survival init live beside the replay memory). Together they keep the campus loop's
+# greedy lap rate up once it gets there: 11 of 13 seeds (0-12, 5 min each) meet issue 11's
+# stability goal, against 8 of 12 with the first two alone and 3 of 9 with the demonstrations
+# alone (docs/results/stability, "The tuned profile"). The street track set turns the last two
+# off in its [agent] table: there they made held-out real-city loops worse (docs/results/
+# generalise).
 TUNED_TRACK: dict[str, object] = {
     # the scripted driver's 50k steps (~20 s), learnt from with DQfD's large-margin loss: the
     # network starts from a driver that laps instead of finding the corners by crashing
@@ -261,8 +263,8 @@ TUNED_TRACK: dict[str, object] = {
     # to its own lapping line as well (the scripted driver's steps give way, oldest first)
     "self_imitation": True,
     # the output biases start at the value of going on for ever (5 / 0.03 ~ 167 on the campus
-    # loop), so the Q-values need not climb there over ~100 target syncs while the policy
-    # learns from them: the slides after ~100k steps stopped
+    # loop), so the Q-values need not climb there over ~100 target syncs while the policy is
+    # read off them: with it, the seeds that slid or swung with the first two alone held
     "value_init": "survival",
 }
 

@@ -52,11 +52,6 @@ def ours_config(train_set: Any) -> Any:
     )
 
 
-def _demonstrations(agent: Any) -> dict[str, Any]:
-    """What of the scripted driver ours learns from (for the report: PPO learns without)."""
-    return {"demo_steps": agent.demo_steps, "self_imitation": agent.self_imitation}
-
-
 def check_inputs(config: GeneraliseConfig) -> list[Any]:
     """Load every scenario and build every track before anything runs: a missing file, an
     unreachable circuit or a net without a loop of the asked length is one UserError."""
@@ -249,10 +244,12 @@ def run_generalise(config: GeneraliseConfig) -> Path:
     scenarios = check_inputs(config)
     names = [s.name for s in scenarios[1:]]
     runs = config.runs or Path(config.out).with_name(Path(config.out).name + "-runs")
+    ours = ours_config(scenarios[0])
     results: dict[str, Any] = {
         "commands": [], "rows": [], "curves": {}, "maps": {}, "training": [],
         "agent": dict(scenarios[0].agent),  # the training set's [agent] table (ours only)
-        "demonstrations": _demonstrations(ours_config(scenarios[0])),
+        # what ours learns from beside its own experience (PPO: nothing)
+        "demonstrations": {"demo_steps": ours.demo_steps, "self_imitation": ours.self_imitation},
     }  # fmt: skip
     if config.evaluate_only:
         _check_trained(config, runs)
