@@ -1,9 +1,12 @@
 #!/usr/bin/env python
-"""Does training in traffic scale with cores? Env steps/s of 1 and 2 worker processes.
+"""Does training in traffic scale with cores? Env steps/s of 1 and 2 envs, in and out of process.
 
-`memphis-sumo train --scenario FILE --num-envs N` (N > 1) steps N traffic envs in N worker
-processes, one SUMO each (`scenario.make_traffic_vector_env`). This times that vector env for
-N = 1 and N = 2 side by side: both are built (and their warm-up states cached) first, then
+`memphis-sumo train --scenario FILE --num-envs N` (N > 1) steps N traffic envs, one SUMO each:
+env 0 in the training process and the others in N - 1 worker processes
+(`scenario.make_traffic_vector_env`); "2 envs, 1 in-process" times that for N = 2, from a
+process of its own (so that its env 0 gets that process's libsumo). The vector env with every
+env in a worker (`local_first=False`) is timed for N = 1 and N = 2 side by side as well: all
+are built (and their warm-up states cached) first, then
 timed in alternating rounds of `--seconds` each, with the actions a policy in training takes
 (uniformly random by default: epsilon = 1; `--policy priority`: the priority rule's steering).
 A step counts the transitions it returns, not the reset steps of next-step autoreset. Both
@@ -66,12 +69,17 @@ def make_policy(kind: str, n_actions: int, n_sensors: int):
     return policy
 
 
-def _independent_loop(conn, scenario: str, policy_args: tuple[str, int, int]) -> None:
-    """A process that times its own in-process env on request ((seconds, seed) -> steps/s)."""
-    from memphis_sumo.scenario import load_scenario, make_env
+def _timer_loop(conn, scenario: str, policy_args: tuple[str, int, int], num_envs: int) -> None:
+    """A process that times its own vector env on request ((seconds, seed) -> steps/s): one
+    env in this process, or `num_envs` from `make_traffic_vector_env` (env 0 here, the rest
+    in workers). Its own process, so that its env 0 holds this process's libsumo."""
+    from memphis_sumo.scenario import load_scenario, make_env, make_traffic_vector_env
 
     loaded = load_scenario(Path(scenario))
-    vec = gym.vector.SyncVectorEnv([lambda: make_env(loaded, random_spawn=True)])
+    if num_envs == 1:
+        vec = gym.vector.SyncVectorEnv([lambda: make_env(loaded, random_spawn=True)])
+    else:
+        vec = make_traffic_vector_env(loaded, num_envs, seed=0, random_spawn=True)
     policy = make_policy(*policy_args)
     time_vector(vec, 1.0, np.random.default_rng(0), policy)  # warm-up
     conn.send("ready")
@@ -81,16 +89,16 @@ def _independent_loop(conn, scenario: str, policy_args: tuple[str, int, int]) ->
     vec.close()
 
 
-class IndependentPair:
-    """Two processes, each stepping its own in-process env, timed at the same time; no IPC
-    while they run. `rate()` is their summed env steps/s."""
+class RemoteTimers:
+    """Processes that each time their own vector env (`_timer_loop`), at the same time; no IPC
+    between them while they run. `rate()` is their summed env steps/s."""
 
-    def __init__(self, scenario: Path, policy_args: tuple[str, int, int]) -> None:
+    def __init__(self, scenario: Path, policy_args: tuple[str, int, int], num_envs: list[int]):
         ctx = mp.get_context("spawn")
         self.conns, self.procs = [], []
-        for _ in range(2):
+        for n in num_envs:
             parent, child = ctx.Pipe()
-            proc = ctx.Process(target=_independent_loop, args=(child, str(scenario), policy_args))
+            proc = ctx.Process(target=_timer_loop, args=(child, str(scenario), policy_args, n))
             proc.start()
             self.conns.append(parent)
             self.procs.append(proc)
@@ -168,18 +176,19 @@ def main() -> None:
     obs_size = int(probe.observation_space.shape[0])
     probe.close()
 
+    workers_only = {"local_first": False, "random_spawn": True}
     policy_args = (args.policy, n_actions, n_sensors)
     policy = make_policy(*policy_args)
     vecs = {
         "in-process": gym.vector.SyncVectorEnv([lambda: make_env(scenario, random_spawn=True)]),
-        "1 worker": make_traffic_vector_env(scenario, 1, seed=0, random_spawn=True),
-        "2 workers": make_traffic_vector_env(scenario, 2, seed=0, random_spawn=True),
+        "1 worker": make_traffic_vector_env(scenario, 1, seed=0, **workers_only),
+        "2 workers": make_traffic_vector_env(scenario, 2, seed=0, **workers_only),
         # workers that block at once for their next command, as before they polled first
         "1 worker, blocking": make_traffic_vector_env(
-            scenario, 1, seed=0, spin_s=0.0, random_spawn=True
+            scenario, 1, seed=0, spin_s=0.0, **workers_only
         ),
         "2 workers, blocking": make_traffic_vector_env(
-            scenario, 2, seed=0, spin_s=0.0, random_spawn=True
+            scenario, 2, seed=0, spin_s=0.0, **workers_only
         ),
     }
     timers = {k: (lambda vec, rng: time_vector(vec, args.seconds, rng, policy)) for k in vecs}
@@ -206,14 +215,18 @@ def main() -> None:
         lambda: timers["in-process"](vec, rng)
     )
     # the ceiling: two envs that never talk, side by side (their steps, no learner)
-    vecs["2 independent"] = IndependentPair(args.scenario, policy_args)
-    timers["2 independent"] = lambda pair, rng: pair.rate(args.seconds, int(rng.integers(2**31)))
+    vecs["2 independent"] = RemoteTimers(args.scenario, policy_args, [1, 1])
+    # what `train --num-envs 2` steps: env 0 in the training process, env 1 in a worker (timed
+    # from a process of its own, whose libsumo this process's in-process env does not hold)
+    vecs["2 envs, 1 in-process"] = RemoteTimers(args.scenario, policy_args, [2])
+    for key in ("2 independent", "2 envs, 1 in-process"):
+        timers[key] = lambda timer, rng: timer.rate(args.seconds, int(rng.integers(2**31)))
     rates: dict[str, list[float]] = {k: [] for k in vecs}
     print(f"scenario {scenario.name}, {args.policy} actions, {os.cpu_count()} CPUs")
     print(f"load average before: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
     try:
-        for key, vec in vecs.items():  # warm-up states cached, first episodes run
-            if key != "2 independent":  # warmed up in its own processes
+        for vec in vecs.values():  # warm-up states cached, first episodes run
+            if not isinstance(vec, RemoteTimers):  # warmed up in their own processes
                 time_vector(vec, 1.0, np.random.default_rng(0), policy)
         keys = list(vecs)
         for r in range(args.rounds):
@@ -234,6 +247,10 @@ def main() -> None:
     print(f"2 workers / 2 blocking  : {med['2 workers'] / med['2 workers, blocking']:.2f}x "
           "(polling for the next command against blocking at once)")  # fmt: skip
     print(f"2 workers / in-process  : {med['2 workers'] / med['in-process']:.2f}x")
+    hybrid = med["2 envs, 1 in-process"]
+    print(f"2 envs, 1 in-process / in-process: {hybrid / med['in-process']:.2f}x "
+          "(train --num-envs 2 against --num-envs 1)")  # fmt: skip
+    print(f"2 envs, 1 in-process / 1 worker  : {hybrid / med['1 worker']:.2f}x")
     busy = med["in-process, other core busy"] / med["in-process"]
     print(f"in-process, other core busy / in-process: {busy:.2f}x (a busy sibling vCPU alone)")
     ceiling = med["2 independent"] / med["in-process"]

@@ -169,4 +169,6 @@ def test_track_check_warns_on_the_a10kw_roundabout():
     for stretch in report.narrow:
         assert 0 <= stretch.s_from_m <= stretch.s_to_m <= c.length_m
         assert abs(stretch.lat - 52.32) < 0.02 and abs(stretch.lon - 13.60) < 0.02
-    assert all(line.startswith("warning: corridor narrower") for line in report.lines()[1:])
+    *narrow, bends = report.lines()[1:]
+    assert all(line.startswith("warning: corridor narrower") for line in narrow)
+    assert bends.startswith("check: the circuit never doubles back")  # a 38 m wide ring

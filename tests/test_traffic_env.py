@@ -277,7 +277,7 @@ def test_gymnasium_make_with_a_scenario_file():
 
 
 def test_two_traffic_envs_in_parallel_subprocesses(scenario):
-    vec = make_traffic_vector_env(scenario, 2, seed=20)
+    vec = make_traffic_vector_env(scenario, 2, seed=20, local_first=False)
     try:
         obs, infos = vec.reset(seed=[1, 2])
         assert obs.shape == (2, 7)

@@ -33,7 +33,7 @@ def _gone(pid: int) -> bool:
 
 
 def test_a_killed_worker_is_restarted_and_its_episode_ends(scenario):
-    vec = make_traffic_vector_env(scenario, 2, seed=20)
+    vec = make_traffic_vector_env(scenario, 2, seed=20, local_first=False)
     try:
         obs, _ = vec.reset(seed=[1, 2])
         straight = np.array([STRAIGHT, STRAIGHT])
@@ -106,7 +106,7 @@ def test_a_worker_steps_exactly_as_the_env_in_process():
     # the agent steers too ('steer+speed'), so random actions end many short episodes
     traffic = dataclasses.replace(lanes.traffic, warmup_s=30.0, action_set="steer+speed")
     lanes = dataclasses.replace(lanes, traffic=traffic)
-    worker = make_traffic_vector_env(lanes, 1, seed=5, random_spawn=True)
+    worker = make_traffic_vector_env(lanes, 1, seed=5, local_first=False, random_spawn=True)
     local = gym.vector.SyncVectorEnv([lambda: factories.make_env(lanes, seed=5, random_spawn=True)])
     rng = np.random.default_rng(0)
     try:
@@ -131,6 +131,49 @@ def test_a_worker_steps_exactly_as_the_env_in_process():
     finally:
         worker.close()
         local.close()
+
+
+def test_env_0_in_this_process_steps_as_a_worker_would_and_outlives_a_killed_one(scenario):
+    """`local_first` (the default): env 0 steps in this process, env 1 in a worker; both step
+    exactly as two envs in this process (gymnasium's SyncVectorEnv) through episode ends, and
+    a killed worker is restarted without touching env 0."""
+    import gymnasium as gym
+
+    lanes = load_scenario(paths.SCENARIOS_DIR / "light_traffic_lanes.toml")
+    traffic = dataclasses.replace(lanes.traffic, warmup_s=30.0, action_set="steer+speed")
+    lanes = dataclasses.replace(lanes, traffic=traffic)
+    vec = make_traffic_vector_env(lanes, 2, seed=5, random_spawn=True)
+    sync = gym.vector.SyncVectorEnv(
+        [lambda i=i: factories.make_env(lanes, seed=5 + i, random_spawn=True) for i in range(2)]
+    )
+    rng = np.random.default_rng(1)
+    try:
+        assert len(vec.worker_pids()) == 1  # env 0 has no process of its own
+        a, _ = vec.reset(seed=[3, 4])
+        b, _ = sync.reset(seed=[3, 4])
+        assert np.array_equal(a, b)
+        episodes = 0
+        for _ in range(100):
+            actions = rng.integers(0, 9, size=2)
+            got, want = vec.step(actions), sync.step(actions)
+            for x, y in zip(got[:4], want[:4], strict=True):
+                assert np.array_equal(x, y)
+            for key, value in want[4].items():
+                if key != "backend":  # this process's libsumo is env 0's: the others use traci
+                    assert np.array_equal(got[4][key], value), key
+                    assert got[4][key].dtype == value.dtype, key
+            episodes += int((got[2] | got[3]).sum())
+        assert episodes >= 3
+        [worker] = vec.worker_pids()
+        os.kill(worker, signal.SIGKILL)
+        obs, rewards, terminated, truncated, infos = vec.step(np.array([STRAIGHT, STRAIGHT]))
+        assert truncated[1] and infos["worker_restarted"][1] and not infos["_worker_restarted"][0]
+        assert vec.restarts == 1 and vec.worker_pids() != [worker]
+        assert not truncated[0] or infos["steps"][0] > 0  # env 0 stepped on as before
+    finally:
+        vec.close()
+        sync.close()
+    assert _gone(worker)
 
 
 @pytest.mark.parametrize("delay_s", [0.0, 0.05])

@@ -24,8 +24,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
             "or edges, completed with shortest paths). Writes mask.png, track.json (resolution, "
             "geo-transform, circuit centreline) and preview.png into the output directory. "
             "An up-to-date output is reused unless --force is given. Then checks the track: "
-            "no enclosed holes in the road, and a corridor wider than the car (1.8 m) plus "
-            "0.3 m each side all along the circuit, with a warning naming where it is not."
+            "no enclosed holes in the road, a corridor wider than the car (1.8 m) plus "
+            "0.3 m each side all along the circuit, and no U-bend tighter than the car can "
+            "turn round in (opposite stretches under 8.8 m apart, e.g. a divided street's "
+            "halves joined at its end), with a warning naming where it is not."
         ),
     )
     p.add_argument(

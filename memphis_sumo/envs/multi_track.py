@@ -178,21 +178,27 @@ def track_envs(env: Any) -> list[MemphisTrackEnv]:
 
 
 def laps_out_of_reach(env: Any) -> list[str]:
-    """A line for each track of `env` whose episode limit is shorter than one lap: there a
-    random-spawn episode can never complete a lap, so every lap rate on it reads 0."""
+    """A line for each track of `env` where no random-spawn episode can complete a lap, so
+    every lap rate on it reads 0: its episode limit is shorter than one lap, or its circuit
+    doubles back more tightly than the car can turn round (`track.bends`)."""
+    from memphis_sumo.track.bends import min_u_bend_gap_m, tight_u_bends
+
     base = env.unwrapped
     names = base.names if isinstance(base, MultiTrackEnv) else None
     lines = []
     for k, track_env in enumerate(track_envs(env)):
-        if track_env.track.circuit is None:  # network mode: no lap to complete
+        circuit = track_env.track.circuit
+        if circuit is None:  # network mode: no lap to complete
             continue
+        name = names[k] if names is not None else circuit.name
         c = track_env.config
-        reach_m, lap_m = c.max_steps * c.speed_mps * c.dt_s, track_env.track.circuit.length_m
+        reach_m, lap_m = c.max_steps * c.speed_mps * c.dt_s, circuit.length_m
         if reach_m < lap_m:
-            name = names[k] if names is not None else track_env.track.circuit.name
             lines.append(
                 f"track {name!r}: an episode ends after {c.max_steps} steps ({reach_m:.0f} m), "
                 f"less than one lap ({lap_m:.0f} m), so no episode can complete a lap (raise "
                 "[env] max_steps)"
             )
+        gap = min_u_bend_gap_m(c.speed_mps, c.yaw_rate_deg_s, c.car_width_m)
+        lines.extend(f"track {name!r}: {bend.warning(gap)}" for bend in tight_u_bends(circuit, gap))
     return lines

@@ -19,6 +19,12 @@ other runnable process between polls) before it blocks, and the parent polls for
 where a core is left for it: on this VM a process that slept runs its next SUMO step much
 slower. Polling stepped 1.3-1.6x as many env steps/s as blocking at once for one worker and
 1.1-1.3x for two (`scripts/bench_traffic_train.py`, random actions, 2 vCPUs).
+
+With `local_first` (what `make_traffic_vector_env` builds) env 0 runs in the parent, stepped
+between sending the workers their actions and collecting their answers: two envs on two cores
+are one worker and the parent's own env, not two workers and a parent waiting on them. That
+stepped 1.45x as many env steps/s as one env in-process and 1.33x as many as two workers
+(2026-12-21, same bench).
 """
 
 from __future__ import annotations
@@ -91,7 +97,12 @@ class RestartingVectorEnv(gym.vector.VectorEnv):
     """`len(env_fns)` envs, each in its own 'spawn' worker process; a dead worker is restarted
     (`restarts` counts them) and its episode ends. Next-step autoreset, infos batched as
     gymnasium's vector envs do (`key` and `_key` arrays). `spin_s`: how long a worker polls
-    for its next command before it blocks (0: it blocks at once)."""
+    for its next command before it blocks (0: it blocks at once).
+
+    `local_first`: env 0 runs in this process instead, stepped while the workers step theirs,
+    so N envs keep N cores busy with N - 1 workers, and one env's steps pay no round trip
+    (`worker_pids` lists the workers only; env 0 is not restarted: it fails as an in-process
+    env does)."""
 
     metadata = {"autoreset_mode": gym.vector.AutoresetMode.NEXT_STEP}
 
@@ -100,19 +111,27 @@ class RestartingVectorEnv(gym.vector.VectorEnv):
         env_fns: Sequence[Callable[[], gym.Env]],
         context: str = "spawn",
         spin_s: float = WORKER_SPIN_S,
+        local_first: bool = False,
     ) -> None:
         self.env_fns = list(env_fns)
         self.spin_s = float(spin_s)
         self.num_envs = len(self.env_fns)
-        # the parent polls for answers too where a core is left for it (1 worker on 2 cores);
-        # beside as many polling workers as cores it would take theirs
-        self._parent_spin_s = self.spin_s if self.num_envs < (os.cpu_count() or 1) else 0.0
+        self._workers = range(1 if local_first else 0, self.num_envs)
+        # the parent polls for answers too where a core is left for it (a worker fewer than
+        # cores: 1 worker on 2 cores, with or without an env of its own); beside as many
+        # polling workers as cores it would take theirs
+        self._parent_spin_s = self.spin_s if len(self._workers) < (os.cpu_count() or 1) else 0.0
         self._ctx = mp.get_context(context)
         self._procs: list[Any] = [None] * self.num_envs
         self._remotes: list[Any] = [None] * self.num_envs
-        for i in range(self.num_envs):
+        for i in self._workers:
             self._start(i)
-        spaces = self._call(0, "spaces", None)
+        self._local = self.env_fns[0]() if local_first else None  # while the workers start
+        if self._local is not None:
+            local = self._local
+            spaces = (local.observation_space, local.action_space, local.metadata.get("obs_layout"))
+        else:
+            spaces = self._call(0, "spaces", None)
         self.single_observation_space, self.single_action_space, layout = spaces
         self.metadata = {**self.metadata, "obs_layout": layout}
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
@@ -124,12 +143,13 @@ class RestartingVectorEnv(gym.vector.VectorEnv):
         self._sent = np.zeros(self.num_envs, dtype=bool)
         self._restarted = np.zeros(self.num_envs, dtype=bool)
         self._results: list[Any] = [None] * self.num_envs
+        self._actions = np.zeros(self.num_envs, dtype=np.int64)  # step_async's, for env 0
         self.restarts = 0
         self.closed = False
 
     # -- workers ------------------------------------------------------------------------------
     def worker_pids(self) -> list[int]:
-        return [p.pid for p in self._procs]
+        return [self._procs[i].pid for i in self._workers]
 
     def _start(self, i: int) -> None:
         parent, child = self._ctx.Pipe()
@@ -193,7 +213,7 @@ class RestartingVectorEnv(gym.vector.VectorEnv):
             else list(seed)
         )
         answers: list[tuple[np.ndarray, dict[str, Any]] | None] = [None] * self.num_envs
-        for i in range(self.num_envs):
+        for i in self._workers:
             if self._queued[i]:  # the unasked autoreset's answer: superseded by this reset
                 self._queued[i] = False
                 try:
@@ -206,7 +226,9 @@ class RestartingVectorEnv(gym.vector.VectorEnv):
             data = {"seed": seeds[i], "options": options}
             if not self._send(i, "reset", data):
                 answers[i] = self._restart(i)
-        for i in range(self.num_envs):
+        if self._local is not None:  # while the workers reset theirs
+            answers[0] = self._local.reset(seed=seeds[0], options=options)
+        for i in self._workers:
             if answers[i] is None:
                 alive, answer = self._recv(i)
                 answers[i] = answer if alive else self._restart(i)
@@ -224,10 +246,11 @@ class RestartingVectorEnv(gym.vector.VectorEnv):
         """Send each worker its action (a worker whose episode ended is resetting already:
         nothing to send); `step_wait` collects the answers."""
         actions = np.asarray(actions)
+        self._actions = actions
         self._sent[:] = False
         self._restarted[:] = False
         results = self._results = [None] * self.num_envs
-        for i in range(self.num_envs):
+        for i in self._workers:
             if self._autoreset[i] and self._pending[i] is not None:
                 obs, info = self._pending[i]  # a restarted worker's fresh reset
                 self._pending[i] = None
@@ -244,10 +267,13 @@ class RestartingVectorEnv(gym.vector.VectorEnv):
                 self._restarted[i] = True
 
     def step_wait(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
-        """The answers to `step_async`'s actions, batched (a dead worker restarted)."""
+        """The answers to `step_async`'s actions, batched (a dead worker restarted); env 0
+        steps here first when it is local."""
         results, restarted = self._results, self._restarted
+        if self._local is not None:
+            results[0] = self._step_local(self._actions)
         self._queued[:] = False
-        for i in range(self.num_envs):
+        for i in self._workers:
             if self._sent[i]:
                 alive, answer = self._recv(i)
                 if not alive:
@@ -275,7 +301,40 @@ class RestartingVectorEnv(gym.vector.VectorEnv):
         self._results = [None] * self.num_envs
         return obs, rewards, terminated, truncated, infos
 
+    def _step_local(self, actions: np.ndarray) -> tuple[Any, ...]:
+        """Env 0's step in this process (next-step autoreset: the reset, where its episode
+        ended last step)."""
+        if self._autoreset[0]:
+            obs, info = self._local.reset()
+            return obs, 0.0, False, False, info
+        return self._local.step(actions[0].item() if actions.ndim else actions)
+
     def _batch_infos(self, infos: list[dict[str, Any]]) -> dict[str, Any]:
+        """gymnasium's batched infos (`key` and `_key` arrays, of `VectorEnv._add_info`'s
+        types), a key at a time where every env reports the same flat keys in the same order,
+        as the traffic env does: `_add_info` env by env costs ~90 us a step per env here (30
+        keys), a fifth of a SUMO step, on the parent's side of every step."""
+        keys = list(infos[0])
+        if "final_obs" in infos[0] or any(list(info) != keys for info in infos[1:]):
+            return self._add_infos(infos)
+        batched: dict[str, Any] = {}
+        reported = np.ones(len(infos), dtype=np.bool_)  # copied per key: np.ones costs ~3 us
+        columns = zip(*(info.values() for info in infos), strict=True)  # one tuple per key
+        for key, column in zip(keys, columns, strict=True):
+            kind = type(column[0])  # the first env's type decides, as in _add_info
+            if kind in (int, float, bool) or issubclass(kind, np.number):
+                batched[key] = np.array(column, dtype=kind)
+            elif kind is dict or kind is np.ndarray:
+                return self._add_infos(infos)
+            else:  # None, str, tuple...: an object array, element by element
+                array = np.empty(len(column), dtype=object)
+                for i, value in enumerate(column):
+                    array[i] = value
+                batched[key] = array
+            batched["_" + key] = reported.copy()
+        return batched
+
+    def _add_infos(self, infos: list[dict[str, Any]]) -> dict[str, Any]:
         batched: dict[str, Any] = {}
         for i, info in enumerate(infos):
             batched = self._add_info(batched, info, i)
@@ -288,9 +347,12 @@ class RestartingVectorEnv(gym.vector.VectorEnv):
 
     def close_extras(self, **kwargs: Any) -> None:
         """Ask every worker to close its env (SUMO with it), then make sure it is gone."""
-        for i in range(self.num_envs):
+        for i in self._workers:
             self._send(i, "close", None)
-        for proc, remote in zip(self._procs, self._remotes, strict=True):
+        if self._local is not None:
+            self._local.close()
+        for i in self._workers:
+            proc, remote = self._procs[i], self._remotes[i]
             proc.join(timeout=_CLOSE_TIMEOUT_S)
             if proc.is_alive():  # pragma: no cover - a worker stuck in SUMO
                 proc.terminate()

@@ -116,13 +116,15 @@ def make_traffic_vector_env(
     seed: int = 0,
     context: str = "spawn",
     spin_s: float | None = None,
+    local_first: bool = True,
     **overrides: Any,
 ) -> gym.vector.VectorEnv:
-    """`num_envs` traffic envs in worker processes (libsumo holds one simulation per process),
-    so training scales with cores; env i seeds SUMO with `seed + i`. Workers start by 'spawn',
-    so no SUMO state is ever inherited by fork; a killed worker is restarted and its episode
-    ended (`envs.traffic_vector.RestartingVectorEnv`); gymnasium's next-step autoreset. `spin_s`:
-    how long a worker polls for its next command before it blocks (default WORKER_SPIN_S)."""
+    """`num_envs` traffic envs, env 0 in this process and the others in worker processes
+    (libsumo holds one simulation per process), so training scales with cores; env i seeds
+    SUMO with `seed + i`. Workers start by 'spawn', so no SUMO state is ever inherited by fork;
+    a killed worker is restarted and its episode ended (`envs.traffic_vector.RestartingVectorEnv`);
+    gymnasium's next-step autoreset. `spin_s`: how long a worker polls for its next command
+    before it blocks (default WORKER_SPIN_S); `local_first=False`: every env in a worker."""
     from memphis_sumo.envs.traffic_vector import WORKER_SPIN_S, RestartingVectorEnv
 
     if num_envs < 1:
@@ -134,7 +136,7 @@ def make_traffic_vector_env(
         for i in range(num_envs)
     ]
     spin_s = WORKER_SPIN_S if spin_s is None else spin_s
-    return RestartingVectorEnv(fns, context=context, spin_s=spin_s)
+    return RestartingVectorEnv(fns, context=context, spin_s=spin_s, local_first=local_first)
 
 
 def env_factories(

@@ -124,6 +124,7 @@ class Scenario:
         return track
 
     def _random_track(self) -> Any:
+        from memphis_sumo.track.bends import min_u_bend_gap_m
         from memphis_sumo.track.netdata import read_net
         from memphis_sumo.track.sampling import random_loops
 
@@ -131,8 +132,10 @@ class Scenario:
         lo, hi = rc.length_m
         net = read_net(self.net_file())
         where = f"{self.path}: [track] circuit = 'random'"
+        car = self.env  # no loop that doubles back more tightly than this car turns round
+        gap = min_u_bend_gap_m(car.speed_mps, car.yaw_rate_deg_s, car.car_width_m)
         try:
-            loops = random_loops(net, rc.count, rc.seed, lo, hi)
+            loops = random_loops(net, rc.count, rc.seed, lo, hi, min_u_bend_gap_m=gap)
         except UserError as exc:
             raise UserError(f"{where}: {exc}") from None
         name = f"{self.name}-random{rc.seed}-{rc.index}"

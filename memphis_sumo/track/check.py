@@ -2,9 +2,10 @@
 
 A learning result means nothing on a track no driver could lap, so `memphis-sumo rasterise`
 prints what this finds: enclosed non-drivable specks inside the road (an invisible wall the
-car's footprint test ends episodes on) and stretches of the circuit where the drivable
+car's footprint test ends episodes on), stretches of the circuit where the drivable
 corridor around the centreline is narrower than the car plus a margin each side, named by
-arc length, SUMO x/y and lat/lon.
+arc length, SUMO x/y and lat/lon, and U-bends too tight for the car to turn round in
+(`track.bends`).
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ import numpy as np
 
 from memphis_sumo.errors import UserError
 from memphis_sumo.sim.distance import distance_field
+from memphis_sumo.track.bends import UBend, min_u_bend_gap_m, tight_u_bends
 from memphis_sumo.track.raster import MAX_HOLE_M2, small_holes
 
 CAR_WIDTH_M = 1.8  # TrackEnvConfig.car_width_m's default
@@ -51,10 +53,12 @@ class TrackCheck:
     need_width_m: float  # car width + 2 * margin
     min_width_m: float | None  # narrowest corridor along the circuit (None: no circuit)
     narrow: tuple[NarrowStretch, ...]
+    u_bends: tuple[UBend, ...] = ()
+    min_u_bend_gap_m: float = 0.0
 
     @property
     def ok(self) -> bool:
-        return self.holes == 0 and not self.narrow
+        return self.holes == 0 and not self.narrow and not self.u_bends
 
     def lines(self) -> list[str]:
         """One line per finding, for the command to print ('warning: ...' where not ok)."""
@@ -74,6 +78,12 @@ class TrackCheck:
                 f"warning: corridor narrower than {self.need_width_m:.1f} m (car + margin): "
                 + stretch.where()
             )
+        if self.min_width_m is not None and not self.u_bends:
+            out.append(
+                "check: the circuit never doubles back more tightly than the car can turn round "
+                f"(opposite stretches >= {self.min_u_bend_gap_m:.1f} m apart)"
+            )
+        out.extend(f"warning: {bend.warning(self.min_u_bend_gap_m)}" for bend in self.u_bends)
         return out
 
 
@@ -85,8 +95,10 @@ def check_track(
     car_width_m: float = CAR_WIDTH_M,
     margin_m: float = SIDE_MARGIN_M,
     max_hole_m2: float = MAX_HOLE_M2,
+    u_bend_gap_m: float | None = None,
 ) -> TrackCheck:
-    """Check a drivable mask (and the circuit on it): holes, and the corridor's width.
+    """Check a drivable mask (and the circuit on it): holes, the corridor's width, and U-bends
+    closer than `u_bend_gap_m` (None: the default car's, `bends.min_u_bend_gap_m()`).
 
     The width at a centreline point is twice its distance to the nearest non-drivable pixel
     (the distance field, from the pixel centre to the blocked pixel's near edge), sampled
@@ -109,8 +121,15 @@ def check_track(
     r = np.clip(np.floor(row).astype(int), 0, mask.shape[0] - 1)
     c = np.clip(np.floor(col).astype(int), 0, mask.shape[1] - 1)
     width = 2.0 * np.maximum(field[r, c] - 0.5, 0.0) * res
+    gap = min_u_bend_gap_m() if u_bend_gap_m is None else u_bend_gap_m
     return TrackCheck(
-        len(ids), tuple(hole_xy), need, float(width.min()), _stretches(s, pose, width, need, georef)
+        len(ids),
+        tuple(hole_xy),
+        need,
+        float(width.min()),
+        _stretches(s, pose, width, need, georef),
+        tuple(tight_u_bends(circuit, gap)),
+        gap,
     )
 
 
