@@ -20,7 +20,8 @@ and the in-process env once more while a bare Python loop keeps the other core b
 busy sibling vCPU alone costs a SUMO step).
 Medians over rounds; the load average is printed (the machine may be shared).
 
-`--learner` puts a DQN learner (tuned profile) between the steps, as training does:
+`--learner` puts a DQN learner (tuned profile) between the steps, as training does (in
+"2 envs, 1 in-process" too; "2 independent" times env steps only):
 it acts, stores and learns every step, and the 2-worker env is also timed with the learner
 learning while the workers step (`step_async`, learn, `step_wait`: what the training loop
 could do; today it learns between steps, the workers idle).
@@ -69,10 +70,25 @@ def make_policy(kind: str, n_actions: int, n_sensors: int):
     return policy
 
 
-def _timer_loop(conn, scenario: str, policy_args: tuple[str, int, int], num_envs: int) -> None:
+def make_learner(obs_size: int, n_actions: int):
+    """The DQN learner of `--learner` (tuned profile, one torch thread, learning at once)."""
+    import torch
+
+    from memphis_sumo.agents.algorithms import make_config
+    from memphis_sumo.agents.learner import Learner
+
+    torch.set_num_threads(1)
+    config = make_config("dqn", "tuned", traffic=True, learning_starts=0)
+    return Learner(config, obs_size, n_actions, seed=0)
+
+
+def _timer_loop(
+    conn, scenario: str, policy_args: tuple[str, int, int], num_envs: int, learner: bool
+) -> None:
     """A process that times its own vector env on request ((seconds, seed) -> steps/s): one
     env in this process, or `num_envs` from `make_traffic_vector_env` (env 0 here, the rest
-    in workers). Its own process, so that its env 0 holds this process's libsumo."""
+    in workers), with a learner between steps if `learner`. Its own process, so that its env 0
+    holds this process's libsumo."""
     from memphis_sumo.scenario import load_scenario, make_env, make_traffic_vector_env
 
     loaded = load_scenario(Path(scenario))
@@ -82,10 +98,16 @@ def _timer_loop(conn, scenario: str, policy_args: tuple[str, int, int], num_envs
         vec = make_traffic_vector_env(loaded, num_envs, seed=0, random_spawn=True)
     policy = make_policy(*policy_args)
     time_vector(vec, 1.0, np.random.default_rng(0), policy)  # warm-up
+    agent = None
+    if learner:
+        agent = make_learner(int(vec.single_observation_space.shape[0]), policy_args[1])
     conn.send("ready")
     while (request := conn.recv()) is not None:
         seconds, seed = request
-        conn.send(time_vector(vec, seconds, np.random.default_rng(seed), policy))
+        if agent is not None:
+            conn.send(time_learning(vec, seconds, agent))
+        else:
+            conn.send(time_vector(vec, seconds, np.random.default_rng(seed), policy))
     vec.close()
 
 
@@ -93,12 +115,19 @@ class RemoteTimers:
     """Processes that each time their own vector env (`_timer_loop`), at the same time; no IPC
     between them while they run. `rate()` is their summed env steps/s."""
 
-    def __init__(self, scenario: Path, policy_args: tuple[str, int, int], num_envs: list[int]):
+    def __init__(
+        self,
+        scenario: Path,
+        policy_args: tuple[str, int, int],
+        num_envs: list[int],
+        learner: bool = False,
+    ) -> None:
         ctx = mp.get_context("spawn")
         self.conns, self.procs = [], []
         for n in num_envs:
             parent, child = ctx.Pipe()
-            proc = ctx.Process(target=_timer_loop, args=(child, str(scenario), policy_args, n))
+            args = (child, str(scenario), policy_args, n, learner)
+            proc = ctx.Process(target=_timer_loop, args=args)
             proc.start()
             self.conns.append(parent)
             self.procs.append(proc)
@@ -193,16 +222,7 @@ def main() -> None:
     }
     timers = {k: (lambda vec, rng: time_vector(vec, args.seconds, rng, policy)) for k in vecs}
     if args.learner:
-        import torch
-
-        from memphis_sumo.agents.algorithms import make_config
-        from memphis_sumo.agents.learner import Learner
-
-        torch.set_num_threads(1)
-        learner = Learner(
-            make_config("dqn", "tuned", traffic=True, learning_starts=0),
-            obs_size, n_actions, seed=0,
-        )  # fmt: skip
+        learner = make_learner(obs_size, n_actions)
         timers = {k: (lambda vec, rng: time_learning(vec, args.seconds, learner)) for k in vecs}
         vecs["2 workers, overlapped"] = vecs["2 workers"]
         timers["2 workers, overlapped"] = lambda vec, rng: time_learning(
@@ -218,7 +238,7 @@ def main() -> None:
     vecs["2 independent"] = RemoteTimers(args.scenario, policy_args, [1, 1])
     # what `train --num-envs 2` steps: env 0 in the training process, env 1 in a worker (timed
     # from a process of its own, whose libsumo this process's in-process env does not hold)
-    vecs["2 envs, 1 in-process"] = RemoteTimers(args.scenario, policy_args, [2])
+    vecs["2 envs, 1 in-process"] = RemoteTimers(args.scenario, policy_args, [2], args.learner)
     for key in ("2 independent", "2 envs, 1 in-process"):
         timers[key] = lambda timer, rng: timer.rate(args.seconds, int(rng.integers(2**31)))
     rates: dict[str, list[float]] = {k: [] for k in vecs}
