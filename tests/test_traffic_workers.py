@@ -95,6 +95,25 @@ def test_training_goes_on_when_a_worker_is_killed(tmp_path, scenario, monkeypatc
     assert len(rows) == 1 + 10
 
 
+def _steering_lanes():
+    """light_traffic_lanes with a short warm-up, the agent steering too ('steer+speed'), so
+    random actions end many short episodes."""
+    lanes = load_scenario(paths.SCENARIOS_DIR / "light_traffic_lanes.toml")
+    traffic = dataclasses.replace(lanes.traffic, warmup_s=30.0, action_set="steer+speed")
+    return dataclasses.replace(lanes, traffic=traffic)
+
+
+def _assert_same_step(got, want, ignore: tuple[str, ...] = ()) -> None:
+    """Two vector envs' step results agree: arrays, and every info key, value and dtype."""
+    for x, y in zip(got[:4], want[:4], strict=True):
+        assert np.array_equal(x, y)
+    assert got[4].keys() == want[4].keys()
+    for key, value in want[4].items():
+        if key not in ignore:
+            assert np.array_equal(got[4][key], value), key
+            assert got[4][key].dtype == value.dtype, key
+
+
 def test_a_worker_steps_exactly_as_the_env_in_process():
     """One worker against the same env in this process (gymnasium's SyncVectorEnv, next-step
     autoreset), same seeds and random actions through many short episodes: the worker's unasked
@@ -102,10 +121,7 @@ def test_a_worker_steps_exactly_as_the_env_in_process():
     episode ended (its queued reset is superseded)."""
     import gymnasium as gym
 
-    lanes = load_scenario(paths.SCENARIOS_DIR / "light_traffic_lanes.toml")
-    # the agent steers too ('steer+speed'), so random actions end many short episodes
-    traffic = dataclasses.replace(lanes.traffic, warmup_s=30.0, action_set="steer+speed")
-    lanes = dataclasses.replace(lanes, traffic=traffic)
+    lanes = _steering_lanes()
     worker = make_traffic_vector_env(lanes, 1, seed=5, local_first=False, random_spawn=True)
     local = gym.vector.SyncVectorEnv([lambda: factories.make_env(lanes, seed=5, random_spawn=True)])
     rng = np.random.default_rng(0)
@@ -118,12 +134,7 @@ def test_a_worker_steps_exactly_as_the_env_in_process():
             for _ in range(120):
                 actions = rng.integers(0, 9, size=1)
                 got, want = worker.step(actions), local.step(actions)
-                for x, y in zip(got[:4], want[:4], strict=True):
-                    assert np.array_equal(x, y)
-                assert got[4].keys() == want[4].keys()
-                for key, value in want[4].items():
-                    assert np.array_equal(got[4][key], value), key
-                    assert got[4][key].dtype == value.dtype, key
+                _assert_same_step(got, want)
                 episodes += int(got[2][0] or got[3][0])
                 if seed == 3 and episodes == 3:
                     break  # the reset below comes right after an episode ended
@@ -139,9 +150,7 @@ def test_env_0_in_this_process_steps_as_a_worker_would_and_outlives_a_killed_one
     a killed worker is restarted without touching env 0."""
     import gymnasium as gym
 
-    lanes = load_scenario(paths.SCENARIOS_DIR / "light_traffic_lanes.toml")
-    traffic = dataclasses.replace(lanes.traffic, warmup_s=30.0, action_set="steer+speed")
-    lanes = dataclasses.replace(lanes, traffic=traffic)
+    lanes = _steering_lanes()
     vec = make_traffic_vector_env(lanes, 2, seed=5, random_spawn=True)
     sync = gym.vector.SyncVectorEnv(
         [lambda i=i: factories.make_env(lanes, seed=5 + i, random_spawn=True) for i in range(2)]
@@ -156,12 +165,8 @@ def test_env_0_in_this_process_steps_as_a_worker_would_and_outlives_a_killed_one
         for _ in range(100):
             actions = rng.integers(0, 9, size=2)
             got, want = vec.step(actions), sync.step(actions)
-            for x, y in zip(got[:4], want[:4], strict=True):
-                assert np.array_equal(x, y)
-            for key, value in want[4].items():
-                if key != "backend":  # this process's libsumo is env 0's: the others use traci
-                    assert np.array_equal(got[4][key], value), key
-                    assert got[4][key].dtype == value.dtype, key
+            # this process's libsumo is env 0's: the other envs here use traci
+            _assert_same_step(got, want, ignore=("backend",))
             episodes += int((got[2] | got[3]).sum())
         assert episodes >= 3
         [worker] = vec.worker_pids()
