@@ -180,7 +180,7 @@ def learning_curves(run_dirs: list[Path], out: Path) -> None:
             rows = list(csv.DictReader(f))
         minutes = [float(r["elapsed_s"]) / 60.0 for r in rows]
         ax.plot(minutes, [float(r["lap_completion_rate"]) for r in rows], label=f"seed {k}")
-    ax.set_xlabel("training wall time (min, 2 SUMO workers)")
+    ax.set_xlabel("training wall time (min, 2 SUMO envs)")
     ax.set_ylabel("greedy lap rate (10 episodes)")
     ax.set_ylim(-0.05, 1.05)
     ax.set_title("light_traffic_lanes: periodic greedy evaluations")
