@@ -32,7 +32,7 @@ class DemoConfig:
     seed: int = 0
     eval_episodes: int = 20
     traffic_episodes: int = 3
-    # minutes of training a second model in rule_scenario's traffic (2 SUMO envs, --num-envs 2); 0: none
+    # minutes of training a second model in rule_scenario's traffic (--num-envs 2); 0: none
     traffic_train_minutes: float = 3.0
 
 

@@ -87,13 +87,9 @@ def random_loops(
             continue
         loops.append(tuple(loop))
     if len(loops) < count:
-        bends = (
-            ""
-            if min_u_bend_gap_m is None
-            else (
-                f" or U-bends narrower than {min_u_bend_gap_m:.1f} m (too tight for the car to turn)"
-            )
-        )
+        bends = ""
+        if min_u_bend_gap_m is not None:
+            bends = f" or U-bends narrower than {min_u_bend_gap_m:.1f} m (too tight for the car to turn)"
         raise UserError(
             f"{net.path}: found {len(loops)} of {count} distinct loops of "
             f"{min_length_m:g}-{max_length_m:g} m without U-turns{bends} in {tries} tries "
