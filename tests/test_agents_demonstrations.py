@@ -100,3 +100,24 @@ def test_a_run_with_demonstrations_learns_from_them_and_keeps_them_in_last_pt(tm
     saved = load_checkpoint(tmp_path / "run" / "last.pt")["training"]
     assert saved["demos"]["size"] == 400
     assert 0 < saved["buffer"]["size"] <= 300 + 1  # the agent's own memory holds only its own
+
+
+def test_knocked_demonstrations_store_only_the_drivers_recoveries():
+    """demo_noise: knocks (held random steering) are driven, not stored, so the stored chain
+    breaks where one was, and the driver's steps after it start nearer the kerb."""
+    from memphis_sumo.scenario import env_factories
+
+    make_env, _ = env_factories(CAMPUS_STREET_CAR, random_spawn=True)
+    env = make_env()
+    clean = scripted_transitions(env, 600, seed=3)
+    obs, actions, rewards, next_obs, terminated, truncated = scripted_transitions(
+        env, 600, seed=3, noise=0.1
+    )
+    goes_on = (terminated[:-1] == 0) & (truncated[:-1] == 0)
+    breaks = int((np.abs(next_obs[:-1] - obs[1:]).max(axis=1) > 0)[goes_on].sum())
+    assert 20 < breaks < 100  # ~0.1 x 600 knocks begin, each one break
+    assert rewards.mean() > 3.0  # the driver still drives on between knocks
+    rays = 7  # the street car's rays come first in its observation
+    assert obs[:, :rays].min(axis=1).mean() < clean[0][:, :rays].min(axis=1).mean()
+    with pytest.raises(ValueError, match="demo_noise"):
+        make_config("dqn", "tuned", demo_noise=1.0)

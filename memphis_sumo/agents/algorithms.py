@@ -136,6 +136,10 @@ class AgentConfig:
     demo_steps: int = 0
     demo_share: float = 0.25
     demo_margin: float = 5.0  # about one step's reward (the paper's +5)
+    # ours: > 0: the chance per step that the scripted driver is knocked off its line while it
+    # demonstrates (held random steering for 1-2 steps, driven, not stored), so its stored steps
+    # include bringing the car back (DART, Laskey et al. 2017). 0: clean laps only
+    demo_noise: float = 0.0
     # ours: True: every training episode that laps joins the demonstration memory (capacity
     # demo_steps, the oldest transitions overwritten first, so the scripted driver's give way
     # to the agent's own laps) and gets the margin loss there (agents/self_imitation.py).
@@ -194,6 +198,8 @@ class AgentConfig:
             raise ValueError(
                 f"advantage_learning: expected a number in [0, 1), got {self.advantage_learning}"
             )
+        if not 0.0 <= self.demo_noise < 1.0:
+            raise ValueError(f"demo_noise: expected a number in [0, 1), got {self.demo_noise}")
         if self.demo_margin < 0:
             raise ValueError(f"demo_margin: expected a number >= 0, got {self.demo_margin}")
         if any(h < 1 for h in self.hidden_sizes):

@@ -137,7 +137,9 @@ def train(
 
         demo_env = run.make_env()
         try:
-            demos = scripted_transitions(demo_env, cfg.demo_steps, config.seed, progress_bar)
+            demos = scripted_transitions(
+                demo_env, cfg.demo_steps, config.seed, progress_bar, cfg.demo_noise
+            )
             learner.add_demonstrations(*demos)
         finally:
             demo_env.close()

@@ -3,7 +3,10 @@
 `AgentConfig.demo_steps` asks the training loop for this many; they come from
 `envs.planner.Planner`, which knows the track (so it is a teacher on the training tracks only,
 never a policy at evaluation), driving from random spawns with the env's own controls, rewards
-and time limit, each track of a track set an equal share.
+and time limit, each track of a track set an equal share. With `noise` > 0 the driver is
+knocked off its line now and then (DART, Laskey et al. 2017): a burst of held LEFT or RIGHT
+steps replaces its own actions, is driven but not stored, and the stored steps after it show
+the driver bringing the car back, states its clean laps never visit.
 """
 
 from __future__ import annotations
@@ -13,15 +16,19 @@ from typing import Any
 
 import numpy as np
 
+from memphis_sumo.envs.actions import LEFT, RIGHT
 from memphis_sumo.errors import UserError
+
+NOISE_BURST_STEPS = 2  # a knock holds LEFT or RIGHT for 1..this many steps (0.4 s at dt 0.2)
 
 
 def scripted_transitions(
-    env: Any, steps: int, seed: int, progress_bar: bool = False
+    env: Any, steps: int, seed: int, progress_bar: bool = False, noise: float = 0.0
 ) -> tuple[np.ndarray, ...]:
     """(obs, actions, rewards, next_obs, terminated, truncated) of `steps` transitions of the
     scripted driver, split evenly over the tracks of `env`; episode k of a track is seeded
-    `seed + k`. `terminated` is a crash; a lap that ends the episode counts as truncated."""
+    `seed + k`. `terminated` is a crash; a lap that ends the episode counts as truncated.
+    `noise`: the chance per step that a knock (a burst of random steering, not stored) begins."""
     from tqdm.auto import tqdm
 
     from memphis_sumo.envs.multi_track import track_envs
@@ -37,15 +44,21 @@ def scripted_transitions(
     with tqdm(total=steps, desc="scripted driver", unit="step", disable=not progress_bar) as bar:
         for k, track_env in enumerate(envs):
             share = steps // len(envs) + (1 if k < steps % len(envs) else 0)
-            parts.append(_drive(track_env, Planner.for_env(track_env), share, seed, bar.update))
+            driver = Planner.for_env(track_env)
+            parts.append(_drive(track_env, driver, share, seed, bar.update, noise))
     return tuple(np.concatenate(column) for column in zip(*parts, strict=True))
 
 
 def _drive(
-    env: Any, driver: Any, steps: int, seed: int, on_episode: Callable[[int], object]
+    env: Any,
+    driver: Any,
+    steps: int,
+    seed: int,
+    on_episode: Callable[[int], object],
+    noise: float = 0.0,
 ) -> tuple[np.ndarray, ...]:
     """`steps` transitions of `driver` on one track env, episode after episode
-    (`on_episode(n)` after each, with its n steps: the progress bar)."""
+    (`on_episode(n)` after each, with its n steps: the progress bar); with `noise`, knocks."""
     size = int(np.prod(env.observation_space.shape))
     obs_out = np.zeros((steps, size), np.float32)
     next_out = np.zeros((steps, size), np.float32)
@@ -53,14 +66,24 @@ def _drive(
     rewards = np.zeros(steps, np.float32)
     terminated = np.zeros(steps, np.float32)
     truncated = np.zeros(steps, np.float32)
+    rng = np.random.default_rng(seed)
     n, episode = 0, 0
     while n < steps:
         begin = n
         obs, info = env.reset(seed=seed + episode)
         driver.reset()
         episode += 1
-        done = False
+        done, knock, knock_action = False, 0, LEFT
         while not done and n < steps:
+            if not knock and noise > 0 and rng.random() < noise:
+                knock = int(rng.integers(1, NOISE_BURST_STEPS + 1))
+                knock_action = (LEFT, RIGHT)[int(rng.integers(2))]
+            if knock:  # driven, not stored: the driver's next steps are the recovery
+                knock -= 1
+                obs, _, term, trunc, info = env.step(knock_action)
+                driver.resync()
+                done = bool(term or trunc)
+                continue
             action = driver.act_info(info)
             next_obs, reward, term, trunc, info = env.step(action)
             crashed = bool(term) and bool(info.get("collision", True))

@@ -61,6 +61,11 @@ class Planner:
         self.pursuit.reset()
         self._ahead_valid = False
 
+    def resync(self) -> None:
+        """The car just took an action that was not this driver's: re-read its state (steering
+        level, the copy ahead) at the next act_info."""
+        self._ahead_valid = False
+
     def act_info(self, info: dict) -> int:
         """The action for the car's state now (read from the env's world; `info` for the pose)."""
         if not self._ahead_valid:  # a new episode, or the last action was not pure pursuit's
