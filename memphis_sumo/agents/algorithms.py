@@ -262,8 +262,8 @@ TUNED: dict[str, object] = {
 # off in its [agent] table: there they made held-out real-city loops worse (docs/results/
 # generalise).
 TUNED_TRACK: dict[str, object] = {
-    # the scripted driver's 50k steps (~20 s), learnt from with DQfD's large-margin loss: the
-    # network starts from a driver that laps instead of finding the corners by crashing
+    # the scripted driver's 50k steps (a few seconds), learnt from with DQfD's large-margin
+    # loss: the network starts from a driver that laps instead of finding the corners by crashing
     "demo_steps": 50_000,
     # every training episode that laps joins that memory, so the margin loss holds the network
     # to its own lapping line as well (the scripted driver's steps give way, oldest first)
