@@ -312,8 +312,8 @@ class RestartingVectorEnv(gym.vector.VectorEnv):
     def _batch_infos(self, infos: list[dict[str, Any]]) -> dict[str, Any]:
         """gymnasium's batched infos (`key` and `_key` arrays, of `VectorEnv._add_info`'s
         types), a key at a time where every env reports the same flat keys in the same order,
-        as the traffic env does: `_add_info` env by env costs ~90 us a step per env here (30
-        keys), a fifth of a SUMO step, on the parent's side of every step."""
+        as the traffic env does: for 2 envs (30 keys) `_add_info` env by env took 76-113 us a
+        step here and this 45-58 us, on the parent's side of every step."""
         keys = list(infos[0])
         if "final_obs" in infos[0] or any(list(info) != keys for info in infos[1:]):
             return self._add_infos(infos)
