@@ -217,3 +217,24 @@ def test_random_spawns_skip_places_where_the_car_does_not_fit():
     assert inside  # the free track does spawn there
     outside = [p for p in free if p not in inside]
     assert kept[: len(outside)] == outside  # the others, unchanged and in order
+
+
+def test_random_spawns_skip_places_facing_a_wall_a_step_ahead():
+    """A pose where the car fits but faces the road's edge within one step (where the
+    centreline pivots at a corner) would start its episode in a crash: it is not a spawn."""
+    from memphis_sumo.sim.world import CarWorld, SpawnPool
+    from memphis_sumo.track.synthetic import ring_track
+
+    track = ring_track()  # right-angle corners: the centreline turns on the spot
+    world = CarWorld(track, TrackEnvConfig().car_params(), 1)
+    corner = track.circuit.s_m[1]
+    before = track.circuit.pose_at(np.array([corner - 0.2, corner - 3.0]))
+    assert world.fits(before).all()  # the car fits at both
+    assert world.fits_driving_on(before).tolist() == [False, True]  # the first faces the wall
+    rng = np.random.default_rng(3)
+    drawn = track.circuit.spawn_s(4096, rng, True)
+    facing = ~world.fits_driving_on(track.circuit.pose_at(drawn))
+    assert facing.sum() > 0  # a few thousand draws do land there
+    pool = SpawnPool(world, 4096)
+    kept = pool.next_s(4096, np.random.default_rng(3), True)
+    assert world.fits_driving_on(track.circuit.pose_at(kept)).all()

@@ -12,9 +12,9 @@ import sys
 import pytest
 
 from memphis_sumo import paths
-from memphis_sumo.envs.actions import STRAIGHT
+from memphis_sumo.envs.actions import BRAKE, KEEP, STRAIGHT
 from memphis_sumo.envs.traffic_config import TrafficConfig
-from memphis_sumo.envs.traffic_env import BRAKE, EGO_ID, KEEP, MemphisTrafficEnv
+from memphis_sumo.envs.traffic_env import EGO_ID, MemphisTrafficEnv
 from memphis_sumo.errors import UserError
 from memphis_sumo.scenario import load_scenario, make_env
 

@@ -57,6 +57,7 @@ from memphis_sumo.agents.buffer import Batch
 from memphis_sumo.agents.fast_update import FlatAdam, fast_update, same_architecture
 from memphis_sumo.agents.networks import NumpyActor, QNetwork
 from memphis_sumo.agents.priority import priority_bonus
+from memphis_sumo.envs.actions import N_ACTIONS, STEER_SPEED_ACTIONS
 from memphis_sumo.envs.observation import ObsLayout
 
 AlgoName = Literal["dqn", "double-dqn", "modified-dqn", "vanilla-nn", "priority"]
@@ -527,11 +528,13 @@ def greedy_actions(
     """argmax of the Q-values, plus the priority factor for the modified DQN (its rule reads
     the rays and steering level where `layout` says they are)."""
     if config is not None and config.flags.priority:
-        if q_values.shape[1] != 3:
+        n = q_values.shape[1]
+        if n not in (N_ACTIONS, STEER_SPEED_ACTIONS):
             raise ValueError(
-                f"the priority factor needs the 3 steering actions, got {q_values.shape[1]}"
+                f"the priority factor needs the 3 steering actions (or 9 with speed changes), "
+                f"got {n}"
             )
-        bonus = priority_bonus(obs, config.priority_factor, config.priority_margin, layout)
+        bonus = priority_bonus(obs, config.priority_factor, config.priority_margin, layout, n)
         q_values = q_values + bonus
     return np.asarray(q_values.argmax(axis=1), dtype=np.int64)
 

@@ -46,13 +46,18 @@ def priority_actions(
 
 
 def priority_bonus(
-    obs: np.ndarray, factor: float, margin: float = 0.1, layout: ObsLayout | None = None
+    obs: np.ndarray,
+    factor: float,
+    margin: float = 0.1,
+    layout: ObsLayout | None = None,
+    n_actions: int = N_ACTIONS,
 ) -> np.ndarray:
-    """The priority factor as an `(N, 3)` array to add to Q-values: `factor` on the rule's action."""
+    """The priority factor as an `(N, n_actions)` array to add to Q-values: `factor` on the
+    rule's action; with speed control's 9 actions on every action that steers as the rule does
+    (the rule reads free space, not speed: the Q-values choose the speed change)."""
     actions = priority_actions(obs, margin, layout)
-    bonus = np.zeros((actions.shape[0], N_ACTIONS), dtype=np.float32)
-    bonus[np.arange(actions.shape[0]), actions] = factor
-    return bonus
+    steer_of_action = np.arange(n_actions) % N_ACTIONS
+    return np.where(steer_of_action[None, :] == actions[:, None], factor, 0.0).astype(np.float32)
 
 
 class PriorityPolicy:

@@ -181,7 +181,7 @@ def laps_out_of_reach(env: Any) -> list[str]:
     """A line for each track of `env` where no random-spawn episode can complete a lap, so
     every lap rate on it reads 0: its episode limit is shorter than one lap, or its circuit
     doubles back more tightly than the car can turn round (`track.bends`)."""
-    from memphis_sumo.track.bends import min_u_bend_gap_m, tight_u_bends
+    from memphis_sumo.track.bends import tight_u_bends
 
     base = env.unwrapped
     names = base.names if isinstance(base, MultiTrackEnv) else None
@@ -192,13 +192,13 @@ def laps_out_of_reach(env: Any) -> list[str]:
             continue
         name = names[k] if names is not None else circuit.name
         c = track_env.config
-        reach_m, lap_m = c.max_steps * c.speed_mps * c.dt_s, circuit.length_m
+        reach_m, lap_m = c.max_steps * c.top_speed_mps * c.dt_s, circuit.length_m
         if reach_m < lap_m:
             lines.append(
                 f"track {name!r}: an episode ends after {c.max_steps} steps ({reach_m:.0f} m), "
                 f"less than one lap ({lap_m:.0f} m), so no episode can complete a lap (raise "
                 "[env] max_steps)"
             )
-        gap = min_u_bend_gap_m(c.speed_mps, c.yaw_rate_deg_s, c.car_width_m)
+        gap = c.u_bend_gap_m()
         lines.extend(f"track {name!r}: {bend.warning(gap)}" for bend in tight_u_bends(circuit, gap))
     return lines

@@ -41,6 +41,33 @@ def smoothed(circuit, window_m: float):
     return Circuit.from_centreline(circuit.name, circuit.edges, avg)
 
 
+CURVE_SPAN_M = 3.0  # the speed profile reads the heading change over this much arc length
+CURVE_MARGIN = 0.7  # ... and asks for at most this share of the yaw rate to follow it
+PROFILE_STEP_M = 0.5  # ... every this many metres of the path
+
+
+def speed_profile(
+    path, yaw_rate_rad_s: float, top_mps: float, floor_mps: float, decel_mps2: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """(s_m, speed_mps) along `path`: the speed at which a car of this yaw rate can follow it
+    (at most CURVE_MARGIN x yaw rate x the radius of the next CURVE_SPAN_M), lowered before each
+    bend so that braking at `decel_mps2` reaches it; the textbook velocity profile, so that a
+    driver with speed control slows down for a bend in time, not in it."""
+    n = max(int(path.length_m / PROFILE_STEP_M), 8)
+    ds = path.length_m / n
+    s = np.arange(n) * ds
+    span = max(int(round(CURVE_SPAN_M / ds)), 1)
+    heading = path.pose_at(s)[:, 2]
+    ring = np.unwrap(np.concatenate([heading, heading[:span]]))
+    curvature = np.abs(ring[span:] - ring[:n]) / (span * ds)
+    v = np.clip(CURVE_MARGIN * yaw_rate_rad_s / np.maximum(curvature, 1e-9), floor_mps, top_mps)
+    for _ in range(2):  # backwards round the ring twice: braking distance across the start
+        for i in range(n - 1, -1, -1):
+            ahead = v[(i + 1) % n]
+            v[i] = min(v[i], math.sqrt(ahead * ahead + 2.0 * decel_mps2 * ds))
+    return np.append(s, path.length_m), np.append(v, v[0])
+
+
 class PurePursuit:
     """act(x_m, y_m, heading_rad) -> LEFT | RIGHT | STRAIGHT for a car of the given speed/yaw rate."""
 
@@ -71,6 +98,17 @@ class PurePursuit:
         self._s = np.ascontiguousarray(self.path.s_m, dtype=np.float64)
         self._hint = -1
         self._level = 0
+        self.s_m = 0.0  # where the car projected onto the path at the last call
+        self._profile: tuple[np.ndarray, np.ndarray] | None = None
+
+    def use_speed_profile(self, top_mps: float, floor_mps: float, decel_mps2: float) -> None:
+        """Give `target_speed_mps` a `speed_profile` of the path for a car with these limits."""
+        self._profile = speed_profile(self.path, self.yaw_rate, top_mps, floor_mps, decel_mps2)
+
+    def target_speed_mps(self) -> float:
+        """The speed profile's speed where the car projected at the last call (needs
+        `use_speed_profile`)."""
+        return float(np.interp(self.s_m, *self._profile))
 
     @classmethod
     def for_env(cls, env, lookahead_m: float | None = None) -> PurePursuit:
@@ -98,6 +136,7 @@ class PurePursuit:
     def wanted_yaw_rate(self, x_m: float, y_m: float, heading_rad: float) -> float:
         """Pure pursuit's yaw rate [rad/s] toward the aim point (positive = left)."""
         s, self._hint = progress_kernel(self._cx, self._cy, self._s, x_m, y_m, self._hint, 16)
+        self.s_m = s
         tx, ty = self.path.point_at(s + self.lookahead_m)
         alpha = math.atan2(ty - y_m, tx - x_m) - heading_rad
         alpha = math.atan2(math.sin(alpha), math.cos(alpha))

@@ -32,7 +32,7 @@ import gymnasium
 import numpy as np
 from gymnasium import spaces
 
-from memphis_sumo.envs.actions import N_ACTIONS, STRAIGHT
+from memphis_sumo.envs.actions import N_ACTIONS, STEER_SPEED_ACTIONS, STRAIGHT, action_names
 from memphis_sumo.envs.episode import episode_end, info_floats
 from memphis_sumo.envs.observation import ObsLayout
 from memphis_sumo.errors import UserError
@@ -91,6 +91,16 @@ class TrackEnvConfig:
     # system would show it; () off (the paper's car). The rays alone cannot tell the street a
     # circuit turns into from a side street at a junction; e.g. (10.0, 25.0)
     route_cue_m: tuple[float, ...] = ()
+    # False: the paper's constant speed_mps, 3 actions. True: 9 actions, steer + 3 x speed
+    # change (KEEP, ACCELERATE, BRAKE; envs.actions), as the traffic env's "steer+speed"; the
+    # car spawns at speed_mps and its speed over max_speed_mps is the last observation column.
+    # The yaw rate stays yaw_rate_deg_s, so a slower car turns in a tighter circle: at 8 m/s it
+    # needs 8.8 m to turn round in a lane, at 4 m/s 3.7 m (track.bends)
+    speed_control: bool = False
+    min_speed_mps: float = 2.0  # > 0: the track has nothing to stop for (no parking a lap away)
+    max_speed_mps: float = 8.0
+    accel_mps2: float = 2.6  # SUMO's passenger-car defaults
+    decel_mps2: float = 4.5
     track: RasteriseConfig | None = None  # raster + circuit to build/load (None: defaults)
     track_dir: Path | None = None  # a rasterised track directory to load instead
     render_view: Literal["full", "follow"] = "full"  # whole circuit, or a window on the car
@@ -112,6 +122,10 @@ class TrackEnvConfig:
             ("progress_window", self.progress_window is None or self.progress_window >= 1, ">= 1"),
             ("steering", self.steering in ("paper", "rate"), "'paper' or 'rate'"),
             ("steer_levels", self.steer_levels >= 1, ">= 1"),
+            ("min_speed_mps", self.min_speed_mps > 0, "> 0"),
+            ("max_speed_mps", self.max_speed_mps >= self.min_speed_mps, ">= min_speed_mps"),
+            ("accel_mps2", self.accel_mps2 > 0, "> 0"),
+            ("decel_mps2", self.decel_mps2 > 0, "> 0"),
             ("render_size_px", self.render_size_px >= 16, ">= 16"),
             ("render_fps", self.render_fps >= 1, ">= 1"),
         )
@@ -127,15 +141,40 @@ class TrackEnvConfig:
                 f"observe_steer: needs steering = 'rate' (the paper's car has no steering "
                 f"state), got steering = {self.steering!r}"
             )
+        if self.speed_control and not self.min_speed_mps <= self.speed_mps <= self.max_speed_mps:
+            raise ValueError(
+                f"speed_mps: expected within [min_speed_mps, max_speed_mps] = "
+                f"[{self.min_speed_mps}, {self.max_speed_mps}] with speed_control, got "
+                f"{self.speed_mps}"
+            )
         if self.render_view not in ("full", "follow"):
             raise ValueError(f"render_view: expected 'full' or 'follow', got {self.render_view!r}")
 
     @property
     def obs_layout(self) -> ObsLayout:
-        """The observation's columns: the rays, the steering level, the route cues."""
+        """The observation's columns: the rays, the steering level, the route cues, the speed."""
         return ObsLayout(
-            self.num_sensors, self.steer_levels if self.observe_steer else 0, len(self.route_cue_m)
+            self.num_sensors,
+            self.steer_levels if self.observe_steer else 0,
+            len(self.route_cue_m),
+            int(self.speed_control),
         )
+
+    @property
+    def n_actions(self) -> int:
+        return STEER_SPEED_ACTIONS if self.speed_control else N_ACTIONS
+
+    @property
+    def top_speed_mps(self) -> float:
+        return self.max_speed_mps if self.speed_control else self.speed_mps
+
+    def u_bend_gap_m(self) -> float:
+        """How close two opposite stretches of a circuit may lie for this car to turn from one
+        into the other (`track.bends`): its turning circle at its slowest speed."""
+        from memphis_sumo.track.bends import min_u_bend_gap_m
+
+        slowest = self.min_speed_mps if self.speed_control else self.speed_mps
+        return min_u_bend_gap_m(slowest, self.yaw_rate_deg_s, self.car_width_m)
 
     def car_params(self) -> CarParams:
         names = {f.name for f in dataclasses.fields(CarParams)}
@@ -218,7 +257,7 @@ class MemphisTrackEnv(gymnasium.Env):
         self.track = track if track is not None else cached_track(self.config)
         self.world = CarWorld(self.track, self.config.car_params(), 1)
         self.observation_space = obs_space(self.config.obs_layout.size)
-        self.action_space = spaces.Discrete(N_ACTIONS)
+        self.action_space = spaces.Discrete(self.config.n_actions)
         self.steps = 0
         self.lap_completed = False
         self._time_up = False  # set by _terminated with the episode rule
@@ -256,9 +295,9 @@ class MemphisTrackEnv(gymnasium.Env):
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         a = int(action)
-        if not 0 <= a < N_ACTIONS:
+        if not 0 <= a < self.action_space.n:
             raise ValueError(
-                f"action: expected 0 (LEFT), 1 (RIGHT) or 2 (STRAIGHT), got {action!r}"
+                f"action: expected {action_names(self.action_space.n)}, got {action!r}"
             )
         self._simulate(a)
         self.steps += 1
@@ -329,7 +368,7 @@ class MemphisTrackEnv(gymnasium.Env):
     def _info(self) -> dict[str, Any]:
         """The info keys of `memphis_sumo.envs.episode`, by the batched env's own formulas."""
         w = self.world
-        x_px, y_px, h, _, progress, dist_px = w.state[0].tolist()
+        x_px, y_px, h, _, progress, dist_px, _ = w.state[0].tolist()
         code = int(w.istate[0, batch.CTYPE])
         progress, distance_m, x_m, y_m, heading, reward_step, reward_crash = _info_floats(
             x_px, y_px, h, progress, dist_px, code, self._info_args

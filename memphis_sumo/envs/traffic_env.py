@@ -21,7 +21,17 @@ from typing import Any
 import numpy as np
 from gymnasium import spaces
 
-from memphis_sumo.envs.actions import LEFT, N_ACTIONS, RIGHT, STRAIGHT
+from memphis_sumo.envs.actions import (
+    ACCELERATE,
+    BRAKE,
+    KEEP,
+    LEFT,
+    N_ACTIONS,
+    RIGHT,
+    SPEED_CHANGE_NAMES,
+    STEER_SPEED_ACTIONS,
+    STRAIGHT,
+)
 from memphis_sumo.envs.pure_pursuit import PurePursuit
 from memphis_sumo.envs.track_env import MemphisTrackEnv, TrackEnvConfig, resolve_config
 from memphis_sumo.envs.traffic_config import TrafficConfig
@@ -48,9 +58,6 @@ EGO_ID = "ego"
 FASTER = 3  # speed-action set only: accelerate by speed_delta_mps, keep the heading
 SLOWER = 4  # speed-action set only: brake by speed_delta_mps, keep the heading
 SPEED_ACTION_NAMES = ("LEFT", "RIGHT", "STRAIGHT", "FASTER", "SLOWER")
-KEEP, ACCELERATE, BRAKE = 0, 1, 2  # speed changes of the 'steer+speed' and 'speed' sets
-SPEED_CHANGE_NAMES = ("KEEP", "ACCELERATE", "BRAKE")
-STEER_SPEED_ACTIONS = 9  # a = steer + 3 * change
 # the 'speed' set's lane follower: pure pursuit on the route's lane centreline, smoothed over
 # LANE_SMOOTH_M, aiming LANE_LOOKAHEAD_M + LANE_LOOKAHEAD_S * speed ahead (farther when faster)
 LANE_SMOOTH_M = 2.0
@@ -94,6 +101,11 @@ class MemphisTrafficEnv(MemphisTrackEnv):
         if traffic.max_steps is not None:
             overrides.setdefault("max_steps", traffic.max_steps)
         config = resolve_config(config, overrides)
+        if config.speed_control:
+            raise UserError(
+                "[env] speed_control: in traffic the speed is SUMO's too; use [traffic] "
+                "action_set = 'steer+speed'"
+            )
         if traffic.reward_progress_per_m is not None:  # paid by the kernel, per metre
             crash = (
                 config.reward_crash

@@ -21,7 +21,7 @@ from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from memphis_sumo.envs.actions import N_ACTIONS, STRAIGHT
+from memphis_sumo.envs.actions import STRAIGHT, action_names
 from memphis_sumo.envs.episode import (
     COLLISION_TYPES,
     INFO_FLAGS,
@@ -43,10 +43,10 @@ SPAWN_POOL = 4096  # spawn poses drawn at a time
 
 
 @numba.njit(cache=True)
-def _first_bad_action(actions) -> int:
-    """Index of the first action outside 0..N_ACTIONS-1, or -1."""
+def _first_bad_action(actions, n_actions) -> int:
+    """Index of the first action outside 0..n_actions-1, or -1."""
     for i in range(actions.shape[0]):
-        if actions[i] < 0 or actions[i] >= N_ACTIONS:
+        if actions[i] < 0 or actions[i] >= n_actions:
             return i
     return -1
 
@@ -133,7 +133,7 @@ class MemphisTrackVectorEnv(VectorEnv):
         self.world = CarWorld(self.track, self.config.car_params(), self.num_envs, parallel)
         self.metadata = {**self.metadata, "obs_layout": self.config.obs_layout}
         self.single_observation_space = obs_space(self.config.obs_layout.size)
-        self.single_action_space = spaces.Discrete(N_ACTIONS)
+        self.single_action_space = spaces.Discrete(self.config.n_actions)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self.steps = np.zeros(self.num_envs, dtype=np.int64)
@@ -180,8 +180,11 @@ class MemphisTrackVectorEnv(VectorEnv):
         self, actions: Any
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         acts = np.asarray(actions, dtype=np.int64).reshape(self.num_envs)
-        if _first_bad_action(acts) >= 0:
-            raise ValueError(f"actions: expected values in 0..{N_ACTIONS - 1}, got {actions!r}")
+        if _first_bad_action(acts, self.single_action_space.n) >= 0:
+            raise ValueError(
+                f"actions: expected values {action_names(self.single_action_space.n)}, "
+                f"got {actions!r}"
+            )
         w = self.world
         spawn_s_m = self._spawns.next_s(self._n_ended, self.np_random, self.config.random_spawn)
         _begin_step(

@@ -124,7 +124,6 @@ class Scenario:
         return track
 
     def _random_track(self) -> Any:
-        from memphis_sumo.track.bends import min_u_bend_gap_m
         from memphis_sumo.track.netdata import read_net
         from memphis_sumo.track.sampling import random_loops
 
@@ -132,8 +131,7 @@ class Scenario:
         lo, hi = rc.length_m
         net = read_net(self.net_file())
         where = f"{self.path}: [track] circuit = 'random'"
-        car = self.env  # no loop that doubles back more tightly than this car turns round
-        gap = min_u_bend_gap_m(car.speed_mps, car.yaw_rate_deg_s, car.car_width_m)
+        gap = self.env.u_bend_gap_m()  # no loop doubling back tighter than the car turns round
         try:
             loops = random_loops(net, rc.count, rc.seed, lo, hi, min_u_bend_gap_m=gap)
         except UserError as exc:

@@ -5,7 +5,9 @@ State lives in two preallocated arrays so the call has few arguments (numba disp
 with the argument count):
 
     state[i]  float64: X, Y (px), H (rad), S (px along the centreline at the last projection),
-                       PROGRESS (fraction of the circuit driven since spawn), DIST (px driven)
+                       PROGRESS (fraction of the circuit driven since spawn), DIST (px driven),
+                       SPEED (the speed as a fraction of P_STEP_PX's: 1 at spawn, and always 1
+                       without speed control)
     istate[i] int64:   SEG (centreline segment hint for the local progress search),
                        CTYPE (collision: 0 none, 1 road, 2 vehicle), HIT (obstacle index or -1),
                        STEER (steering level of "rate" steering, 0 for the paper's car)
@@ -26,8 +28,8 @@ from memphis_sumo.sim.progress import point_ahead, progress_kernel
 from memphis_sumo.sim.rays import clip_by_obstacles, trace_rays
 
 # state columns
-X, Y, H, S, PROGRESS, DIST = range(6)
-N_STATE = 6
+X, Y, H, S, PROGRESS, DIST, SPEED = range(7)
+N_STATE = 7
 # istate columns
 SEG, CTYPE, HIT, STEER = range(4)
 N_ISTATE = 4
@@ -49,10 +51,17 @@ COLLISION_NAMES = (None, "road", "vehicle")
     P_REWARD_PROGRESS,  # reward per pixel of progress along the circuit (negative backwards)
     P_OBSERVE_STEER,  # 1: a steering-level column after the rays
     P_ROUTE_COUNT,  # route cues after those (0..ROUTE_MAX), looking P_ROUTE_0.. px ahead
+    P_SPEED_CONTROL,  # 1: actions 0..8 = steer + 3 x speed change, and a speed column last
+    P_ACCEL,  # speed control: SPEED change per step of ACCELERATE, of BRAKE, and its bounds
+    P_DECEL,
+    P_MIN_SPEED,
+    P_MAX_SPEED,
     P_ROUTE_0,
-) = range(14)
+) = range(19)
 ROUTE_MAX = 4
 N_PARAMS = P_ROUTE_0 + ROUTE_MAX
+# speed changes of the "steer+speed" actions (a // 3; envs.actions)
+KEEP, ACCELERATE, BRAKE = range(3)
 
 
 @numba.njit(cache=True)
@@ -84,6 +93,7 @@ def _step_range(
     hw = params[P_HALF_WIDTH_PX]
     window = int(params[P_WINDOW])
     levels = int(params[P_STEER_LEVELS])
+    speed_control = params[P_SPEED_CONTROL] > 0.0
     n_rays = angles.shape[0]
     length_px = cum_s_px[-1]
     m = (hi - lo) * n_rays
@@ -97,12 +107,24 @@ def _step_range(
     dist = np.empty(m)
     n_sectors = cone_table.shape[0]
     for i in range(lo, hi):
-        steer, istate[i, STEER] = steer_of(STEER_SIGN[actions[i]], istate[i, STEER], levels)
-        x, y, h = advance(state[i, X], state[i, Y], state[i, H], steer, step_px, yaw_step)
+        a = actions[i]
+        car_step_px = step_px
+        if speed_control:  # the speed changes first, then the car turns at its yaw rate
+            change = a // 3
+            a = a % 3
+            v = state[i, SPEED]
+            if change == ACCELERATE:
+                v = min(v + params[P_ACCEL], params[P_MAX_SPEED])
+            elif change == BRAKE:
+                v = max(v - params[P_DECEL], params[P_MIN_SPEED])
+            state[i, SPEED] = v
+            car_step_px = step_px * v
+        steer, istate[i, STEER] = steer_of(STEER_SIGN[a], istate[i, STEER], levels)
+        x, y, h = advance(state[i, X], state[i, Y], state[i, H], steer, car_step_px, yaw_step)
         state[i, X] = x
         state[i, Y] = y
         state[i, H] = h
-        state[i, DIST] += step_px
+        state[i, DIST] += car_step_px
         # collision: road first (the car left the mask), then other vehicles
         ch = math.cos(h)
         sh = math.sin(h)
@@ -164,6 +186,8 @@ def _step_range(
             bearing = math.atan2(state[i, Y] - ty, tx - state[i, X]) - state[i, H]
             bearing = (bearing + math.pi) % (2.0 * math.pi) - math.pi
             obs_out[i, route_col + r] = 0.5 + 0.5 * bearing / math.pi
+        if speed_control:  # the speed over the top speed (envs.observation.speed_feature)
+            obs_out[i, route_col + n_route] = state[i, SPEED] / params[P_MAX_SPEED]
 
 
 @numba.njit(cache=True)
@@ -190,9 +214,10 @@ def batch_step(
     the cone map, the footprint test the clearance and free-run maps. `centre_x_px`,
     `centre_y_px` (M,) is the closed circuit centreline in pixels (col, row; last point ==
     first) with `cum_s_px` (M,) its cumulative arc length; `obstacles` (K, 5) the oriented
-    rectangles (shared by all cars); `actions` (N,) int64 in {0 LEFT, 1 RIGHT, 2 STRAIGHT}.
-    `obs_out` (N, R + extra) gets the R rays' readings, then the steering level and the route
-    cues where the params ask for them (`envs.observation.ObsLayout`).
+    rectangles (shared by all cars); `actions` (N,) int64 in {0 LEFT, 1 RIGHT, 2 STRAIGHT}, or
+    with speed control steer + 3 x {0 KEEP, 1 ACCELERATE, 2 BRAKE}. `obs_out` (N, R + extra)
+    gets the R rays' readings, then the steering level, the route cues and the speed where the
+    params ask for them (`envs.observation.ObsLayout`).
     """
     _step_range(
         block_index,

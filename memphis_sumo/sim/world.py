@@ -42,6 +42,11 @@ class CarParams:
     steer_levels: int  # "rate" steering: yaw-rate levels each side of straight
     observe_steer: bool  # a steering-level column after the rays (needs "rate" steering)
     route_cue_m: tuple[float, ...]  # a route-cue column per distance ahead, after those
+    speed_control: bool  # actions steer + 3 x speed change, and a speed column last
+    min_speed_mps: float  # speed control: the bounds of the speed and its change rates
+    max_speed_mps: float
+    accel_mps2: float
+    decel_mps2: float
 
 
 def ray_angles_rad(num_sensors: int, spacing_deg: float) -> np.ndarray:
@@ -116,9 +121,15 @@ class CarWorld:
         p[batch.P_REWARD_STEP] = params.reward_step
         p[batch.P_REWARD_CRASH] = params.reward_crash
         p[batch.P_REWARD_PROGRESS] = params.reward_progress_per_m * self.m_per_px
+        if params.speed_control:  # the speed as a fraction of speed_mps (batch.SPEED)
+            p[batch.P_SPEED_CONTROL] = 1.0
+            p[batch.P_ACCEL] = params.accel_mps2 * params.dt_s / params.speed_mps
+            p[batch.P_DECEL] = params.decel_mps2 * params.dt_s / params.speed_mps
+            p[batch.P_MIN_SPEED] = params.min_speed_mps / params.speed_mps
+            p[batch.P_MAX_SPEED] = params.max_speed_mps / params.speed_mps
         window = params.progress_window
-        if window is None:
-            window = auto_window(self.cum_s_px, p[batch.P_STEP_PX])
+        if window is None:  # covers the longest step
+            window = auto_window(self.cum_s_px, p[batch.P_STEP_PX] * max(p[batch.P_MAX_SPEED], 1))
         p[batch.P_WINDOW] = window
         p[batch.P_STEER_LEVELS] = params.steer_levels if params.steering == "rate" else 0
         self.kernel_params = p
@@ -129,7 +140,12 @@ class CarWorld:
         p[batch.P_ROUTE_COUNT] = len(params.route_cue_m)
         for r, ahead_m in enumerate(params.route_cue_m):
             p[batch.P_ROUTE_0 + r] = ahead_m / self.m_per_px
-        n_obs = params.num_sensors + int(params.observe_steer) + len(params.route_cue_m)
+        n_obs = (
+            params.num_sensors
+            + int(params.observe_steer)
+            + len(params.route_cue_m)
+            + int(params.speed_control)
+        )
         self.obs = np.zeros((num_cars, n_obs), dtype=np.float32)
         self.reward = np.zeros(num_cars, dtype=np.float64)
         self.actions = np.zeros(num_cars, dtype=np.int64)
@@ -176,17 +192,29 @@ class CarWorld:
         poses = np.asarray(poses_m, dtype=np.float64).reshape(-1, 3)
         col, row = self.track.transform.xy_to_px(poses[:, 0], poses[:, 1])
         p = self.kernel_params
-        hl, hw = p[batch.P_HALF_LENGTH_PX], p[batch.P_HALF_WIDTH_PX]
-        index, clearance, runs = self.maps.block_index, self.maps.clear, self.maps.run
-        return np.array(
-            [
-                not footprint_hits_mask(
-                    index, clearance, runs, x, y, math.cos(h), -math.sin(h), hl, hw
-                )
-                for x, y, h in zip(col, row, poses[:, 2], strict=True)
-            ],
-            dtype=bool,
+        out = np.empty(len(poses), dtype=np.bool_)
+        _fit_all(
+            self.maps.block_index,
+            self.maps.clear,
+            self.maps.run,
+            np.asarray(col, dtype=np.float64),
+            np.asarray(row, dtype=np.float64),
+            np.ascontiguousarray(poses[:, 2]),
+            p[batch.P_HALF_LENGTH_PX],
+            p[batch.P_HALF_WIDTH_PX],
+            out,
         )
+        return out
+
+    def fits_driving_on(self, poses_m: np.ndarray) -> np.ndarray:
+        """(n,) bool: `fits` at each pose and one straight step on from it (the reset's
+        do-nothing step), so an episode spawned there does not start in a crash."""
+        poses = np.asarray(poses_m, dtype=np.float64).reshape(-1, 3)
+        step_m = self.kernel_params[batch.P_STEP_PX] * self.m_per_px
+        on = poses.copy()
+        on[:, 0] += step_m * np.cos(poses[:, 2])
+        on[:, 1] += step_m * np.sin(poses[:, 2])
+        return self.fits(poses) & self.fits(on)
 
     # -- stepping -----------------------------------------------------------------------------
     def step(self, actions: np.ndarray, obstacles: np.ndarray = EMPTY_OBSTACLES) -> None:
@@ -266,16 +294,17 @@ class SpawnPool:
 
     def _draw(self, n: int, rng: np.random.Generator) -> slice:
         """Where the next n spawns lie in the pool, drawing a new pool when it runs out. A pool
-        keeps only the draws where the car fits: where the centreline pivots at a junction a
-        pose on it can overlap the road's edge, and an episode would start in a crash. (On a
-        circuit without such places the pool is every draw, in order.)"""
+        keeps only the draws where the car fits, there and a step on: where the centreline
+        pivots at a junction a pose on it can overlap the road's edge or face it, and an
+        episode would start in a crash. (On a circuit without such places the pool is every
+        draw, in order.)"""
         if self._s_m is None or self._next + n > len(self._s_m):
             circuit, draws = self.world.track.circuit, max(self.size, n)
             kept_s, kept_poses = [], []
             for _ in range(MAX_POOL_DRAWS):
                 s_m = circuit.spawn_s(draws, rng, True)
                 poses = circuit.pose_at(s_m)  # one call costs about as much as the pool
-                fits = self.world.fits(poses)
+                fits = self.world.fits_driving_on(poses)
                 kept_s.append(s_m[fits])
                 kept_poses.append(poses[fits])
                 if sum(len(k) for k in kept_s) >= n:
@@ -292,6 +321,17 @@ class SpawnPool:
         return slice(self._next - n, self._next)
 
 
+@numba.njit(cache=True)
+def _fit_all(block_index, clearance, free_runs, col, row, heading, hl, hw, out) -> None:
+    """out[k]: does the footprint at (col[k], row[k], heading[k]) clear the mask? (One call
+    for a pool of spawns: a numba call per pose costs more than its test.)"""
+    for k in range(col.shape[0]):
+        h = heading[k]
+        out[k] = not footprint_hits_mask(
+            block_index, clearance, free_runs, col[k], row[k], math.cos(h), -math.sin(h), hl, hw
+        )
+
+
 @numba.njit(cache=True, inline="always")
 def place_car(i, col, row, heading, s_px, segment, state, istate):
     """Put car i at (col, row, heading) with progress fix (s_px, segment) and fresh counters."""
@@ -301,6 +341,7 @@ def place_car(i, col, row, heading, s_px, segment, state, istate):
     state[i, batch.S] = s_px
     state[i, batch.PROGRESS] = 0.0
     state[i, batch.DIST] = 0.0
+    state[i, batch.SPEED] = 1.0  # the config's speed_mps
     istate[i, batch.SEG] = segment
     istate[i, batch.CTYPE] = batch.COLLISION_NONE
     istate[i, batch.HIT] = -1
