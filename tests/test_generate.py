@@ -38,9 +38,17 @@ def test_spider_and_random_nets(tmp_path, kind):
     assert len(net.road_edges()) > 10
 
 
+def test_random_lanes_give_streets_of_mixed_widths(tmp_path):
+    config = GenerateConfig(type="grid", seed=3, grid_number=4, lanes=3, random_lanes=True)
+    widths = {len(e.lanes) for e in read_net(generate_network(config, root=tmp_path)).road_edges()}
+    assert len(widths) >= 2 and widths <= {1, 2, 3}
+
+
 def test_bad_generate_options_are_one_line_errors(tmp_path):
     with pytest.raises(UserError, match="lanes: expected 1..6"):
         generate_network(GenerateConfig(lanes=0), root=tmp_path)
+    with pytest.raises(UserError, match="random_lanes: needs lanes >= 2"):
+        generate_network(GenerateConfig(random_lanes=True), root=tmp_path)
     path = tmp_path / "s.toml"
     path.write_text('[network]\ngenerate = {type = "hexagon"}\n')
     with pytest.raises(UserError, match=r"generate.*type"):

@@ -33,6 +33,8 @@ BRAKE_STEPS = (0, 2, 5, HORIZON_STEPS)  # speed control: a plan brakes this long
 # a junction's width, and at a U-bend one that circles there ends plans projected onto the far
 # branch (progress) while facing across it; this keeps it pointing along the route
 HEADING_WEIGHT_M = 2.0
+SPEED_SLACK_MPS = 0.5  # pure pursuit brakes only when this much above its profile (about one
+# ACCELERATE step), so it does not alternate between the two
 
 
 def _plans(levels: int, speed_control: bool) -> np.ndarray:
@@ -113,7 +115,9 @@ class Planner:
         driver.speed_mps = v
         steer = driver.act(x_m, y_m, heading)
         target = driver.target_speed_mps()
-        change = ACCELERATE if v < target - 1e-6 else BRAKE if v > target + 0.5 else KEEP
+        change = (
+            ACCELERATE if v < target - 1e-6 else BRAKE if v > target + SPEED_SLACK_MPS else KEEP
+        )
         return steer + N_ACTIONS * change
 
     def _throttle(self, steer: int | np.ndarray, brake: bool | np.ndarray = False):

@@ -61,6 +61,9 @@ class GenerateConfig:
     type: Literal["grid", "spider", "random"] = "grid"
     seed: int = 0  # netgenerate --seed (random nets and perturbation)
     lanes: int = 1  # lanes per direction (-L)
+    # each edge's lane count drawn from 1..lanes (netgenerate's --random-lanenumber): streets of
+    # mixed widths, so loops turn from wide streets into narrow ones as real cities' do
+    random_lanes: bool = False
     speed_mps: float = 13.89  # -S
     perturb_m: float = 0.0
     grid_number: int = 4  # junctions per side (grid)
@@ -80,6 +83,8 @@ class GenerateConfig:
             raise ValueError(f"seed: expected 0..{2**31 - 1}, got {self.seed!r}")
         if not 1 <= self.lanes <= 6:
             raise ValueError(f"lanes: expected 1..6, got {self.lanes!r}")
+        if self.random_lanes and self.lanes < 2:
+            raise ValueError(f"random_lanes: needs lanes >= 2 to draw from, got {self.lanes!r}")
         for name in ("speed_mps", "grid_length_m", "spider_radius_m"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
@@ -125,6 +130,8 @@ def netgenerate_argv(config: GenerateConfig, out_name: str = NET_NAME) -> list[s
     if config.perturb_m > 0:
         argv += ["--perturb-x", n(config.perturb_m), "--perturb-y", n(config.perturb_m)]
     argv += ["-L", str(config.lanes), "-S", n(config.speed_mps)]
+    if config.random_lanes:
+        argv.append("--random-lanenumber")
     for option, _why in COMMON_OPTIONS:
         argv += list(option)
     return [*argv, "-o", out_name]
