@@ -243,3 +243,23 @@ def test_the_keeper_remembers_the_highest_lap_rate_saved_as_best(tmp_path):
     assert (tmp_path / "best.pt").exists()
     log.close()
     keeper.close()
+
+
+def test_training_with_speed_control_learns_from_braking_demonstrations(tmp_path):
+    """The DQN family, its demonstrations (the scripted driver brakes for the corners) and the
+    checkpoint take the nine actions and the speed column; batched and single envs alike."""
+    from memphis_sumo.envs.actions import BRAKE
+
+    speed = {"steering": "rate", "observe_steer": True, "speed_control": True}
+    result = _train(tmp_path / "run", steps=1300, num_envs=4, **speed)
+    assert result.global_step >= 1300 and any(not np.isnan(r["loss"]) for r in result.history)
+    payload = load_checkpoint(tmp_path / "run" / "last.pt")
+    assert payload["n_actions"] == 9 and payload["obs_layout"]["speed"] == 1
+    policy = load_policy(tmp_path / "run" / "best.pt", obs_size=9)
+    make_env, _ = env_factories(None, random_spawn=True, **speed)
+    summary = summarise(evaluate_policy(policy, make_env(), 2))
+    assert summary["episodes"] == 2
+    from memphis_sumo.envs.demonstrations import scripted_transitions
+
+    actions = scripted_transitions(make_env(), 600, seed=0)[1]
+    assert (actions // 3 == BRAKE).any() and actions.max() <= 8
