@@ -164,21 +164,29 @@ def test_the_scripted_driver_brakes_for_corners_and_laps_the_campus_loop():
     assert all(i["lap_completed"] and not i["collision"] for i in infos)
 
 
+A10KW = SCENARIOS / "pending" / "a10kw.toml"
+
+
+def _a10kw_with_speed_control(tmp_path: Path) -> Path:
+    """scenarios/pending/a10kw.toml with `speed_control = true` added to its [env] table."""
+    braking = tmp_path / "a10kw.toml"
+    text = A10KW.read_text()
+    assert text.count("random_spawn = true") == 1
+    braking.write_text(
+        text.replace("random_spawn = true", "random_spawn = true\nspeed_control = true")
+    )
+    return braking
+
+
 def test_speed_control_lets_the_sampler_take_loops_that_turn_round_in_a_narrow_street(tmp_path):
     """A10KW's every loop turns round where two one-way halves meet 6 m apart: too tight for
     the paper's car (8.8 m), not for one that slows down."""
     from memphis_sumo.scenario.files import load_scenario
 
     assert TrackEnvConfig(speed_control=True).u_bend_gap_m() < 6.0 < TrackEnvConfig().u_bend_gap_m()
-    a10kw = SCENARIOS / "pending" / "a10kw.toml"
     with pytest.raises(UserError, match="U-bends narrower than 8.8 m"):
-        load_scenario(a10kw).track_config()
-    braking = tmp_path / "a10kw.toml"
-    braking.write_text(
-        a10kw.read_text().replace(
-            "random_spawn = true", "random_spawn = true\nspeed_control = true"
-        )
-    )
+        load_scenario(A10KW).track_config()
+    braking = _a10kw_with_speed_control(tmp_path)
     assert len(load_scenario(braking).track_config().edges) > 10
 
 
@@ -186,11 +194,5 @@ def test_speed_control_lets_the_sampler_take_loops_that_turn_round_in_a_narrow_s
 def test_the_scripted_driver_laps_the_a10kw_loop_with_speed_control_from_20_spawns(tmp_path):
     from memphis_sumo.experiments.feasibility import lap_counts
 
-    braking = tmp_path / "a10kw.toml"
-    braking.write_text(
-        (SCENARIOS / "pending" / "a10kw.toml")
-        .read_text()
-        .replace("random_spawn = true", "random_spawn = true\nspeed_control = true")
-    )
-    [result] = lap_counts(braking, episodes=20)
+    [result] = lap_counts(_a10kw_with_speed_control(tmp_path), episodes=20)
     assert result.laps == 20, result
