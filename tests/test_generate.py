@@ -12,6 +12,7 @@ from memphis_sumo.errors import UserError
 from memphis_sumo.scenario.files import load_scenario
 from memphis_sumo.sumo.generate import GenerateConfig, OsmConvertConfig, generate_network
 from memphis_sumo.track.netdata import read_net
+from memphis_sumo.track.raster import reverse_edges
 
 
 def test_netgenerate_build_is_cached_and_marked(tmp_path):
@@ -44,11 +45,25 @@ def test_random_lanes_give_streets_of_mixed_widths(tmp_path):
     assert len(widths) >= 2 and widths <= {1, 2, 3}
 
 
+def test_bidi_probability_makes_some_streets_one_way(tmp_path):
+    def one_way_share(**options) -> float:
+        net = read_net(
+            generate_network(GenerateConfig(type="grid", seed=3, **options), root=tmp_path)
+        )
+        edges = [e.id for e in net.road_edges()]
+        return sum(e not in reverse_edges(net) for e in edges) / len(edges)
+
+    assert one_way_share() == 0.0
+    assert 0.1 < one_way_share(bidi_probability=0.5) < 0.9
+
+
 def test_bad_generate_options_are_one_line_errors(tmp_path):
     with pytest.raises(UserError, match="lanes: expected 1..6"):
         generate_network(GenerateConfig(lanes=0), root=tmp_path)
     with pytest.raises(UserError, match="random_lanes: needs lanes >= 2"):
         generate_network(GenerateConfig(random_lanes=True), root=tmp_path)
+    with pytest.raises(UserError, match="bidi_probability: expected 0 < p <= 1"):
+        generate_network(GenerateConfig(bidi_probability=0.0), root=tmp_path)
     path = tmp_path / "s.toml"
     path.write_text('[network]\ngenerate = {type = "hexagon"}\n')
     with pytest.raises(UserError, match=r"generate.*type"):

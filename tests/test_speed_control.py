@@ -1,6 +1,7 @@
 """Speed control on the track (`TrackEnvConfig.speed_control`): nine actions, steer + 3 x speed
-change, in the same kernel for both envs; the scripted driver slows for bends; a slower car
-turns round in less room, so loops the paper's car cannot take become drivable."""
+change, in the same kernel for both envs, or (`speed_by = "route"`) three, the env keeping the
+route's curve-speed profile; the scripted driver slows for bends; a slower car turns round in
+less room, so loops the paper's car cannot take become drivable."""
 
 from __future__ import annotations
 
@@ -18,6 +19,7 @@ from memphis_sumo.envs.track_env import MemphisTrackEnv, TrackEnvConfig
 from memphis_sumo.envs.vector_env import MemphisTrackVectorEnv
 from memphis_sumo.errors import UserError
 from memphis_sumo.scenario.factories import make_env
+from memphis_sumo.sim import batch
 from memphis_sumo.track.synthetic import ring_track
 
 SPEED = {"steering": "rate", "observe_steer": True, "speed_control": True}
@@ -105,11 +107,17 @@ def test_the_papers_car_keeps_three_actions_and_no_speed_column():
         ({"max_speed_mps": 1.0}, "max_speed_mps: expected >= min_speed_mps"),
         ({"speed_mps": 9.0}, r"speed_mps: expected within \[min_speed_mps, max_speed_mps\]"),
         ({"decel_mps2": -1.0}, "decel_mps2: expected > 0"),
+        ({"speed_by": "driver"}, "speed_by: expected 'agent' or 'route'"),
     ],
 )
 def test_bad_speed_settings_are_named(fields, message):
     with pytest.raises(UserError, match=message):
         MemphisTrackEnv(**SPEED, **fields)
+
+
+def test_speed_by_route_needs_a_car_whose_speed_can_change():
+    with pytest.raises(UserError, match="speed_by: 'route' needs speed_control = true"):
+        MemphisTrackEnv(speed_by="route")
 
 
 def test_the_traffic_env_takes_its_speed_control_from_its_own_action_set():
@@ -162,6 +170,48 @@ def test_the_scripted_driver_brakes_for_corners_and_laps_the_campus_loop():
     assert min(speeds) < 6.0 and np.median(speeds) == pytest.approx(8.0)  # slows, not always
     infos = drive_episodes(env, driver, 3, seed=1001)
     assert all(i["lap_completed"] and not i["collision"] for i in infos)
+
+
+ROUTE = {**SPEED, "speed_by": "route"}
+
+
+def test_speed_by_route_brakes_for_the_corners_itself_and_the_agent_only_steers():
+    env = MemphisTrackEnv(random_spawn=True, **ROUTE)
+    vec = MemphisTrackVectorEnv(2, random_spawn=True, **ROUTE)
+    assert env.action_space.n == 3 and vec.single_action_space.n == 3
+    assert env.metadata["obs_layout"] == ObsLayout(7, 3, 0, 1)  # the speed is observed
+    s_m, target = env.world.route_speed
+    assert target.max() == pytest.approx(8.0) and target.min() < 4.0  # slow for the corners
+    driver = Planner.for_env(env)
+    assert not driver.speed_control  # it steers; the world keeps the speed
+    _, info = env.reset(seed=1000)
+    driver.reset()
+    before, asked, after = [], [], []
+    while True:
+        action = driver.act_info(info)
+        assert 0 <= action < 3
+        before.append(env.world.state[0, batch.SPEED] * env.config.speed_mps)
+        asked.append(np.interp(env.world.state[0, batch.S] * env.world.m_per_px, s_m, target))
+        obs, _, terminated, truncated, info = env.step(action)
+        after.append(obs[-1] * env.config.max_speed_mps)
+        if terminated or truncated:
+            break
+    assert info["lap_completed"] and not info["collision"]
+    before, asked, after = np.array(before), np.array(asked), np.array(after)
+    assert after.min() < 4.0 and np.median(after) == pytest.approx(8.0)
+    # below the profile it accelerates (2.6 m/s2 x 0.2 s), over it by the slack it brakes (4.5)
+    low, high = before < asked - 1e-6, before > asked + 0.5 + 1e-6
+    assert low.any() and high.any()
+    np.testing.assert_allclose(after[low], np.minimum(before[low] + 0.52, 8.0), atol=1e-4)
+    np.testing.assert_allclose(after[high], np.maximum(before[high] - 0.9, 2.0), atol=1e-4)
+    # the same speed rule in the batched env: the same actions give the same observations
+    pose = env.world.spawn_poses_m(1, np.random.default_rng(3), True)[0]
+    obs, _ = env.reset(options={"pose_m": pose})
+    vec.reset(options={"poses_m": np.array([pose, pose])})
+    for action in [STRAIGHT] * 20:
+        obs, *_ = env.step(action)
+        vec_obs, *_ = vec.step(np.array([action, action]))
+        np.testing.assert_array_equal(vec_obs[0], obs)
 
 
 A10KW = SCENARIOS / "pending" / "a10kw.toml"

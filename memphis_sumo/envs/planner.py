@@ -9,7 +9,8 @@ action of the one that survives longest, then scores best. A plan steps the stee
 one level, holds it for k steps, then steps toward a second level: swinging wide before a
 hairpin is such a plan. With speed control pure pursuit also keeps to a speed profile of its
 path (`pure_pursuit.speed_profile`: slow enough for each bend, braking in time), and a plan
-brakes for its first b steps, then speeds up. It knows the track, so it proves a circuit drivable with the env's
+brakes for its first b steps, then speeds up (with `speed_by = "route"` the world keeps the car
+to such a profile itself, `sim.world`, and plans only steer). It knows the track, so it proves a circuit drivable with the env's
 controls; it is not a baseline for a learner that sees only its rays.
 """
 
@@ -23,7 +24,7 @@ import numpy as np
 from memphis_sumo.envs.actions import ACCELERATE, BRAKE, KEEP, LEFT, N_ACTIONS, RIGHT, STRAIGHT
 from memphis_sumo.envs.pure_pursuit import PurePursuit
 from memphis_sumo.sim import batch
-from memphis_sumo.sim.world import CarWorld
+from memphis_sumo.sim.world import SPEED_SLACK_MPS, CarWorld
 
 HORIZON_STEPS = 15  # 3 s at dt 0.2: 24 m at 8 m/s, several turning radii
 HOLD_STEPS = (1, 3, 6)  # how long a plan holds its first level before its second
@@ -33,8 +34,6 @@ BRAKE_STEPS = (0, 2, 5, HORIZON_STEPS)  # speed control: a plan brakes this long
 # a junction's width, and at a U-bend one that circles there ends plans projected onto the far
 # branch (progress) while facing across it; this keeps it pointing along the route
 HEADING_WEIGHT_M = 2.0
-SPEED_SLACK_MPS = 0.5  # pure pursuit brakes only when this much above its profile (about one
-# ACCELERATE step), so it does not alternate between the two
 
 
 def _plans(levels: int, speed_control: bool) -> np.ndarray:
@@ -57,19 +56,22 @@ class Planner:
         self.scout = copy.copy(pursuit)  # pure pursuit for the copy ahead (its own hint, level)
         self.horizon = int(horizon)
         self.levels = int(world.kernel_params[batch.P_STEER_LEVELS])
-        self.speed_control = world.kernel_params[batch.P_SPEED_CONTROL] > 0
+        self.variable_speed = world.kernel_params[batch.P_SPEED_CONTROL] > 0
+        # the driver chooses the speed changes (speed_by "agent"), or the world does ("route")
+        self.speed_control = self.variable_speed and world.route_speed is None
         self.cruise_mps = world.params.speed_mps  # the speed at batch.SPEED = 1
         if self.speed_control:
             c = world.params
             for driver in (self.pursuit, self.scout):
                 driver.use_speed_profile(c.max_speed_mps, c.min_speed_mps, c.decel_mps2)
         self.plans = _plans(self.levels, self.speed_control)
-        self.heading_weight_px = HEADING_WEIGHT_M / world.m_per_px if self.speed_control else 0.0
+        self.heading_weight_px = HEADING_WEIGHT_M / world.m_per_px if self.variable_speed else 0.0
         # the circuit's direction along each centreline segment, in the kernel's pixel frame
         dx, dy = np.diff(world.centre_x_px), np.diff(world.centre_y_px)
         self.path_heading = np.arctan2(-dy, dx)
-        self.sim = CarWorld(world.track, world.params, len(self.plans))  # maps are shared
-        self.ahead = CarWorld(world.track, world.params, 1)  # `horizon` steps ahead, if valid
+        route = world.route_speed  # maps are shared
+        self.sim = CarWorld(world.track, world.params, len(self.plans), route_speed=route)
+        self.ahead = CarWorld(world.track, world.params, 1, route_speed=route)  # horizon ahead
         self._ahead_valid = False
         self.searched = 0  # decisions where pure pursuit would have crashed (diagnostics)
 
@@ -109,11 +111,13 @@ class Planner:
     def _pursue(self, driver, x_m: float, y_m: float, heading: float, speed: float) -> int:
         """Pure pursuit's steering; with speed control, and the speed change toward its
         speed profile (`pure_pursuit.speed_profile`)."""
-        if not self.speed_control:
+        if not self.variable_speed:
             return driver.act(x_m, y_m, heading)
         v = self.cruise_mps * speed
         driver.speed_mps = v
         steer = driver.act(x_m, y_m, heading)
+        if not self.speed_control:  # the world keeps the speed to the route's profile
+            return steer
         target = driver.target_speed_mps()
         change = (
             ACCELERATE if v < target - 1e-6 else BRAKE if v > target + SPEED_SLACK_MPS else KEEP

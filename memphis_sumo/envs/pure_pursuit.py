@@ -68,6 +68,28 @@ def speed_profile(
     return np.append(s, path.length_m), np.append(v, v[0])
 
 
+ROUTE_SPEED_HOLD_M = 10.0  # route_speed_profile: a bend's speed holds this far past it
+
+
+def route_speed_profile(
+    circuit, yaw_rate_rad_s: float, top_mps: float, floor_mps: float, decel_mps2: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """(s_m, speed_mps) along the circuit's centreline for a car that keeps its speed to the
+    route (`TrackEnvConfig.speed_by = "route"`): the slower of the speed profiles of the raw
+    centreline (whose hairpins smoothing would round off wider than the road) and of the
+    smoothed one pure pursuit follows, held ROUTE_SPEED_HOLD_M past each bend (in a U-bend the
+    car's projection can jump ahead onto the straight branch it turns into)."""
+    limits = (yaw_rate_rad_s, top_mps, floor_mps, decel_mps2)
+    s_m, v_mps = speed_profile(circuit, *limits)
+    path_s_m, path_v_mps = speed_profile(smoothed(circuit, SMOOTH_M), *limits)
+    # the smoothed path is a little shorter than the centreline: compare fractions of a lap
+    v_mps = np.minimum(v_mps, np.interp(s_m / s_m[-1], path_s_m / path_s_m[-1], path_v_mps))
+    ring = v_mps[:-1]  # the last sample repeats the first
+    hold = int(round(ROUTE_SPEED_HOLD_M / (s_m[1] - s_m[0])))
+    held = np.min([np.roll(ring, k) for k in range(hold + 1)], axis=0)
+    return s_m, np.append(held, held[0])
+
+
 class PurePursuit:
     """act(x_m, y_m, heading_rad) -> LEFT | RIGHT | STRAIGHT for a car of the given speed/yaw rate."""
 

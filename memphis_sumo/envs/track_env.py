@@ -24,6 +24,7 @@ The car's state is `self.world.state[0]` (columns in `memphis_sumo.sim.batch`).
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
@@ -97,6 +98,12 @@ class TrackEnvConfig:
     # The yaw rate stays yaw_rate_deg_s, so a slower car turns in a tighter circle: at 8 m/s it
     # needs 8.8 m to turn round in a lane, at 4 m/s 3.7 m (track.bends)
     speed_control: bool = False
+    # with speed_control, who changes the speed. "agent": its actions. "route": the env, to the
+    # route's curve-speed profile ahead (envs.pure_pursuit.speed_profile: slow enough for each
+    # bend, braking in time), as a map-based predictive cruise control does; the agent steers
+    # (3 actions) and observes the speed. A car whose learner never learns to brake (the
+    # "agent" probes) still slows for a hairpin
+    speed_by: Literal["agent", "route"] = "agent"
     min_speed_mps: float = 2.0  # > 0: the track has nothing to stop for (no parking a lap away)
     max_speed_mps: float = 8.0
     accel_mps2: float = 2.6  # SUMO's passenger-car defaults
@@ -121,6 +128,7 @@ class TrackEnvConfig:
             ("max_steps", self.max_steps >= 1, ">= 1"),
             ("progress_window", self.progress_window is None or self.progress_window >= 1, ">= 1"),
             ("steering", self.steering in ("paper", "rate"), "'paper' or 'rate'"),
+            ("speed_by", self.speed_by in ("agent", "route"), "'agent' or 'route'"),
             ("steer_levels", self.steer_levels >= 1, ">= 1"),
             ("min_speed_mps", self.min_speed_mps > 0, "> 0"),
             ("max_speed_mps", self.max_speed_mps >= self.min_speed_mps, ">= min_speed_mps"),
@@ -147,6 +155,10 @@ class TrackEnvConfig:
                 f"[{self.min_speed_mps}, {self.max_speed_mps}] with speed_control, got "
                 f"{self.speed_mps}"
             )
+        if self.speed_by == "route" and not self.speed_control:
+            raise ValueError(
+                "speed_by: 'route' needs speed_control = true (a car whose speed can change)"
+            )
         if self.render_view not in ("full", "follow"):
             raise ValueError(f"render_view: expected 'full' or 'follow', got {self.render_view!r}")
 
@@ -162,7 +174,7 @@ class TrackEnvConfig:
 
     @property
     def n_actions(self) -> int:
-        return STEER_SPEED_ACTIONS if self.speed_control else N_ACTIONS
+        return STEER_SPEED_ACTIONS if self.speed_control and self.speed_by == "agent" else N_ACTIONS
 
     @property
     def top_speed_mps(self) -> float:
@@ -175,6 +187,21 @@ class TrackEnvConfig:
 
         slowest = self.min_speed_mps if self.speed_control else self.speed_mps
         return min_u_bend_gap_m(slowest, self.yaw_rate_deg_s, self.car_width_m)
+
+    def route_speed(self, circuit) -> tuple[np.ndarray, np.ndarray] | None:
+        """(s_m, speed_mps) the env keeps the car's speed to on `circuit` with speed_by "route"
+        (`pure_pursuit.route_speed_profile`); None where the agent's actions set the speed."""
+        if not (self.speed_control and self.speed_by == "route"):
+            return None
+        from memphis_sumo.envs.pure_pursuit import route_speed_profile
+
+        return route_speed_profile(
+            circuit,
+            math.radians(self.yaw_rate_deg_s),
+            self.max_speed_mps,
+            self.min_speed_mps,
+            self.decel_mps2,
+        )
 
     def car_params(self) -> CarParams:
         names = {f.name for f in dataclasses.fields(CarParams)}
@@ -255,7 +282,8 @@ class MemphisTrackEnv(gymnasium.Env):
             "obs_layout": self.config.obs_layout,
         }
         self.track = track if track is not None else cached_track(self.config)
-        self.world = CarWorld(self.track, self.config.car_params(), 1)
+        route_speed = self.config.route_speed(self.track.circuit)
+        self.world = CarWorld(self.track, self.config.car_params(), 1, route_speed=route_speed)
         self.observation_space = obs_space(self.config.obs_layout.size)
         self.action_space = spaces.Discrete(self.config.n_actions)
         self.steps = 0

@@ -130,7 +130,13 @@ class MemphisTrackVectorEnv(VectorEnv):
         self.render_mode = render_mode
         self.num_envs = int(num_envs)
         self.track = track if track is not None else cached_track(self.config)
-        self.world = CarWorld(self.track, self.config.car_params(), self.num_envs, parallel)
+        self.world = CarWorld(
+            self.track,
+            self.config.car_params(),
+            self.num_envs,
+            parallel,
+            route_speed=self.config.route_speed(self.track.circuit),
+        )
         self.metadata = {**self.metadata, "obs_layout": self.config.obs_layout}
         self.single_observation_space = obs_space(self.config.obs_layout.size)
         self.single_action_space = spaces.Discrete(self.config.n_actions)

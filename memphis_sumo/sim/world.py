@@ -16,6 +16,7 @@ import numpy as np
 from memphis_sumo.errors import UserError
 from memphis_sumo.sim import batch
 from memphis_sumo.sim.collision import footprint_hits_mask
+from memphis_sumo.sim.kinematics import STEER_SIGN
 from memphis_sumo.sim.maps import cached_track_maps
 from memphis_sumo.sim.progress import progress_kernel
 from memphis_sumo.sim.rays import EMPTY_OBSTACLES
@@ -49,6 +50,13 @@ class CarParams:
     decel_mps2: float
 
 
+SPEED_SLACK_MPS = (
+    0.5  # a world keeping a route's speed brakes only this far above the profile (about one
+)
+# ACCELERATE step), so the speed does not alternate between the two
+N_STEER = len(STEER_SIGN)  # steering actions; with speed control action = steer + N_STEER x change
+
+
 def ray_angles_rad(num_sensors: int, spacing_deg: float) -> np.ndarray:
     """Relative ray angles, leftmost first: +spacing*(n-1)/2 ... -spacing*(n-1)/2 (radians)."""
     half = 0.5 * (num_sensors - 1)
@@ -77,11 +85,19 @@ class CarWorld:
     """State of N cars on `track` (mask, transform, circuit) and one fused step for all of them."""
 
     def __init__(
-        self, track, params: CarParams, num_cars: int, parallel: bool | None = None
+        self,
+        track,
+        params: CarParams,
+        num_cars: int,
+        parallel: bool | None = None,
+        route_speed: tuple[np.ndarray, np.ndarray] | None = None,
     ) -> None:
         """`parallel`: run `batch_step_parallel` on numba's threads. None (default) means no:
         on a shared machine the threads wait on each other at every step and run slower than
-        one (measured 3x slower at load 2.6 on 2 cores); opt in on a quiet multi-core one."""
+        one (measured 3x slower at load 2.6 on 2 cores); opt in on a quiet multi-core one.
+        `route_speed` (with speed control): (s_m along the centreline, speed_mps) that the world
+        keeps every car's speed to, whatever speed change its action asks for (the track env's
+        `speed_by = "route"`)."""
         if getattr(track, "circuit", None) is None:
             name = getattr(track, "name", "?")
             raise UserError(
@@ -150,6 +166,13 @@ class CarWorld:
         self.reward = np.zeros(num_cars, dtype=np.float64)
         self.actions = np.zeros(num_cars, dtype=np.int64)
         self.parallel = bool(parallel) and num_cars >= batch.PARALLEL_MIN_CARS
+        self.route_speed = route_speed
+        self._route_px: tuple[np.ndarray, np.ndarray] | None = None  # (s px, batch.SPEED units)
+        if route_speed is not None:
+            if not params.speed_control:
+                raise UserError("route_speed: needs speed_control (a car whose speed can change)")
+            s_m, v_mps = route_speed
+            self._route_px = (np.asarray(s_m) / self.m_per_px, np.asarray(v_mps) / params.speed_mps)
 
     # -- spawning -----------------------------------------------------------------------------
     def spawn_poses_m(self, n: int, rng: np.random.Generator, random: bool) -> np.ndarray:
@@ -223,6 +246,8 @@ class CarWorld:
             obstacles.dtype != np.float64 or not obstacles.flags.c_contiguous
         ):
             obstacles = np.ascontiguousarray(obstacles, dtype=np.float64).reshape(-1, 5)
+        if self._route_px is not None:
+            actions = self._speed_by_route(actions)
         kernel = batch.batch_step_parallel if self.parallel else batch.batch_step
         kernel(
             *self._map_arrays,
@@ -238,6 +263,19 @@ class CarWorld:
             self.obs,
             self.reward,
         )
+
+    def _speed_by_route(self, actions: np.ndarray) -> np.ndarray:
+        """The steering of `actions` with the speed change toward the route's profile where
+        each car projected last (accelerate below it, brake above it by SPEED_SLACK_MPS)."""
+        target = np.interp(self.state[:, batch.S], *self._route_px)
+        speed = self.state[:, batch.SPEED]
+        slack = SPEED_SLACK_MPS / self.params.speed_mps
+        change = np.where(
+            speed < target - 1e-9,
+            batch.ACCELERATE,
+            np.where(speed > target + slack, batch.BRAKE, batch.KEEP),
+        )
+        return actions % N_STEER + N_STEER * change
 
     # -- reading ------------------------------------------------------------------------------
     def pose_m(self, i: int) -> tuple[float, float, float]:

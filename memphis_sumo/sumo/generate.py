@@ -64,6 +64,9 @@ class GenerateConfig:
     # each edge's lane count drawn from 1..lanes (netgenerate's --random-lanenumber): streets of
     # mixed widths, so loops turn from wide streets into narrow ones as real cities' do
     random_lanes: bool = False
+    # the chance that a street also runs the other way (netgenerate's --bidi-probability): under
+    # 1, some streets are one-way, one lane wide on a one-lane net, as a divided street's halves
+    bidi_probability: float = 1.0
     speed_mps: float = 13.89  # -S
     perturb_m: float = 0.0
     grid_number: int = 4  # junctions per side (grid)
@@ -85,6 +88,10 @@ class GenerateConfig:
             raise ValueError(f"lanes: expected 1..6, got {self.lanes!r}")
         if self.random_lanes and self.lanes < 2:
             raise ValueError(f"random_lanes: needs lanes >= 2 to draw from, got {self.lanes!r}")
+        if not 0 < self.bidi_probability <= 1:
+            raise ValueError(
+                f"bidi_probability: expected 0 < p <= 1, got {self.bidi_probability!r}"
+            )
         for name in ("speed_mps", "grid_length_m", "spider_radius_m"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
@@ -132,6 +139,8 @@ def netgenerate_argv(config: GenerateConfig, out_name: str = NET_NAME) -> list[s
     argv += ["-L", str(config.lanes), "-S", n(config.speed_mps)]
     if config.random_lanes:
         argv.append("--random-lanenumber")
+    if config.bidi_probability < 1:
+        argv += ["--bidi-probability", n(config.bidi_probability)]
     for option, _why in COMMON_OPTIONS:
         argv += list(option)
     return [*argv, "-o", out_name]
