@@ -10,8 +10,9 @@ one level, holds it for k steps, then steps toward a second level: swinging wide
 hairpin is such a plan. With speed control pure pursuit also keeps to a speed profile of its
 path (`pure_pursuit.speed_profile`: slow enough for each bend, braking in time), and a plan
 brakes for its first b steps, then speeds up (with `speed_by = "route"` the world keeps the car
-to such a profile itself, `sim.world`, and plans only steer). It knows the track, so it proves a circuit drivable with the env's
-controls; it is not a baseline for a learner that sees only its rays.
+to such a profile itself, `sim.world`, and plans only steer). It knows the track, so it proves
+a circuit drivable with the env's controls; it is not a baseline for a learner that sees only
+its rays.
 """
 
 from __future__ import annotations

@@ -99,9 +99,9 @@ class TrackEnvConfig:
     # needs 8.8 m to turn round in a lane, at 4 m/s 3.7 m (track.bends)
     speed_control: bool = False
     # with speed_control, who changes the speed. "agent": its actions. "route": the env, to the
-    # route's curve-speed profile ahead (envs.pure_pursuit.speed_profile: slow enough for each
-    # bend, braking in time), as a map-based predictive cruise control does; the agent steers
-    # (3 actions) and observes the speed. A car whose learner never learns to brake (the
+    # route's curve-speed profile ahead (envs.pure_pursuit.route_speed_profile: slow enough for
+    # each bend, braking in time), as a map-based predictive cruise control does; the agent
+    # steers (3 actions) and observes the speed. A car whose learner never learns to brake (the
     # "agent" probes) still slows for a hairpin
     speed_by: Literal["agent", "route"] = "agent"
     min_speed_mps: float = 2.0  # > 0: the track has nothing to stop for (no parking a lap away)

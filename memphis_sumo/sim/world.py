@@ -50,10 +50,9 @@ class CarParams:
     decel_mps2: float
 
 
-SPEED_SLACK_MPS = (
-    0.5  # a world keeping a route's speed brakes only this far above the profile (about one
-)
-# ACCELERATE step), so the speed does not alternate between the two
+# a world keeping a route's speed brakes only this far above the profile (about one ACCELERATE
+# step), so the speed does not alternate between the two; the scripted driver does the same
+SPEED_SLACK_MPS = 0.5
 N_STEER = len(STEER_SIGN)  # steering actions; with speed control action = steer + N_STEER x change
 
 
