@@ -31,6 +31,7 @@ from memphis_sumo.envs.actions import (
     SPEED_CHANGE_NAMES,
     STEER_SPEED_ACTIONS,
     STRAIGHT,
+    action_names,
 )
 from memphis_sumo.envs.pure_pursuit import PurePursuit
 from memphis_sumo.envs.track_env import MemphisTrackEnv, TrackEnvConfig, resolve_config
@@ -386,12 +387,9 @@ class MemphisTrafficEnv(MemphisTrackEnv):
             return super().step(STRAIGHT)  # _simulate replaces it by the lane follower's
         if self._speed_control:
             if not 0 <= a < STEER_SPEED_ACTIONS:
-                raise ValueError(
-                    f"action: expected 0..8 (steer a % 3: LEFT, RIGHT, STRAIGHT; change a // 3: "
-                    f"keep, accelerate, brake), got {a}"
-                )
-            self._change = a // 3
-            return super().step(a % 3)
+                raise ValueError(f"action: expected {action_names(STEER_SPEED_ACTIONS)}, got {a}")
+            self._change = a // N_ACTIONS
+            return super().step(a % N_ACTIONS)
         if self.traffic.speed_actions and a in (FASTER, SLOWER):
             delta = self.traffic.speed_delta_mps * (1.0 if a == FASTER else -1.0)
             self.speed_mps = min(

@@ -60,7 +60,9 @@ COLLISION_NAMES = (None, "road", "vehicle")
 ) = range(19)
 ROUTE_MAX = 4
 N_PARAMS = P_ROUTE_0 + ROUTE_MAX
-# speed changes of the "steer+speed" actions (a // 3; envs.actions)
+# with speed control an action is steer + N_STEER x speed change (envs.actions, which the
+# envs layer exports, has the same numbering)
+N_STEER = 3  # LEFT, RIGHT, STRAIGHT
 KEEP, ACCELERATE, BRAKE = range(3)
 
 
@@ -110,8 +112,8 @@ def _step_range(
         a = actions[i]
         car_step_px = step_px
         if speed_control:  # the speed changes first, then the car turns at its yaw rate
-            change = a // 3
-            a = a % 3
+            change = a // N_STEER
+            a = a % N_STEER
             v = state[i, SPEED]
             if change == ACCELERATE:
                 v = min(v + params[P_ACCEL], params[P_MAX_SPEED])

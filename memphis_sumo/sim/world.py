@@ -16,7 +16,6 @@ import numpy as np
 from memphis_sumo.errors import UserError
 from memphis_sumo.sim import batch
 from memphis_sumo.sim.collision import footprint_hits_mask
-from memphis_sumo.sim.kinematics import STEER_SIGN
 from memphis_sumo.sim.maps import cached_track_maps
 from memphis_sumo.sim.progress import progress_kernel
 from memphis_sumo.sim.rays import EMPTY_OBSTACLES
@@ -53,7 +52,6 @@ class CarParams:
 # a world keeping a route's speed brakes only this far above the profile (about one ACCELERATE
 # step), so the speed does not alternate between the two; the scripted driver does the same
 SPEED_SLACK_MPS = 0.5
-N_STEER = len(STEER_SIGN)  # steering actions; with speed control action = steer + N_STEER x change
 
 
 def ray_angles_rad(num_sensors: int, spacing_deg: float) -> np.ndarray:
@@ -274,7 +272,7 @@ class CarWorld:
             batch.ACCELERATE,
             np.where(speed > target + slack, batch.BRAKE, batch.KEEP),
         )
-        return actions % N_STEER + N_STEER * change
+        return actions % batch.N_STEER + batch.N_STEER * change
 
     # -- reading ------------------------------------------------------------------------------
     def pose_m(self, i: int) -> tuple[float, float, float]:
